@@ -3,10 +3,24 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# Debian packages that the tests and optional features need (ROS 1, the browser for page tests, ...).
+# `make install` installs the missing ones with apt-get when run as root; as a user, run the
+# `sudo apt-get install ...` line it prints.
+APT_PACKAGES :=
 
-.PHONY: install demo test lint bench clean
+.PHONY: install apt demo test lint bench figures clean
 
-install: $(STAMP)
+install: apt $(STAMP)
+
+apt:
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	  else \
+	    echo "missing Debian packages; run: sudo apt-get install --no-install-recommends" $$missing; exit 1; \
+	  fi; \
+	fi
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +43,10 @@ test: lint
 
 bench: install
 	$(PY) bench/run.py
+
+# Copy bench/results/*.md (written by the bench scripts' --write) into the READMEs' bench regions.
+figures: install
+	$(PY) bench/render.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
