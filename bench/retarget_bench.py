@@ -18,7 +18,7 @@ from pathlib import Path
 from naoteleop.retarget import Retargeter, retarget
 from naoteleop.sources import SYNTHETIC_MOTIONS, load, synthetic
 
-MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
 
 
 def main() -> None:

@@ -46,7 +46,7 @@ from naoteleop.robots.kinematic import KinematicRobot
 from naoteleop.skeleton import Motion
 
 REPO = Path(__file__).resolve().parents[1]
-CLIP = REPO / ".." / "shared" / "data" / "mocap" / "01_01.bvh"
+CLIP = REPO / "data" / "mocap" / "01_01.bvh"
 PEER_VENV = REPO / ".venv-placo"
 PEER_SCRIPT = REPO / "bench" / "placo_peer.py"
 PLACO = "placo==0.10.2"

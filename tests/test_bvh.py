@@ -19,7 +19,7 @@ from naoteleop.skeleton import OPENNI_JOINTS
 from naoteleop.sources import load
 from naoteleop.sources.bvh import load_bvh, name_side
 
-MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
 CLIPS = ("01_01.bvh", "131_01.bvh", "131_03.bvh")
 
 

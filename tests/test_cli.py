@@ -14,7 +14,7 @@ import pytest
 
 from naoteleop import cli, nao
 
-MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
 REQUIRED_METRICS = (
     "source", "backend", "solver", "gain", "damping", "frames", "duration_s", "chains", "tick_us",
     "limit_violations", "velocity_violations", "fell", "max_torso_tilt_deg", "min_com_margin_m",

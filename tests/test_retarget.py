@@ -23,7 +23,7 @@ from naoteleop.retarget import (
 from naoteleop.skeleton import OPENNI_JOINTS, Motion, mirror_name
 from naoteleop.sources import SYNTHETIC_MOTIONS, load, synthetic
 
-MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
 CLIPS = ("01_01.bvh", "131_01.bvh", "131_03.bvh")
 
 # Independent reference: Aldebaran's published NAO H25 V5 lengths (DESIGN.md, URDF)
