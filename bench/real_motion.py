@@ -1,0 +1,243 @@
+"""Real motion, followed safely: every corpus clip on both simulated backends with every solver.
+
+    .venv/bin/python bench/real_motion.py [--write] [--clips NAME ...] [--backends kinematic mujoco]
+        [--solvers dq matrix] [--jobs 2]
+
+The corpus is ``data/corpus`` (``bench/make_corpus.py`` builds it; ``corpus.json`` lists the
+clips and which are held out). Per clip the raw arm targets (batch :func:`retarget.retarget`,
+the same as the controller's streaming retargeter) and their closest reachable points from the
+independent reference (``tests/reach_reference.py``: URDF kinematics, a dense joint grid refined
+by ``scipy.optimize.least_squares`` from several starts; no naoteleop solver) are computed once;
+then each backend x solver runs :func:`controller.run` and we report:
+
+* ``fell``; the controller's own ``refused_lifts`` / ``limited_s`` where it reports them;
+* ``lifts``: the person's one-leg periods (retargeted support not double for >= 0.3 s) and the
+  robot's ``lift_latency_s`` for each: from the person's ankle rising above 5 % of the leg length
+  to the robot's swing sole 10 mm above the support sole (FK of the measured joints);
+* arm error against the reference [mm]: |gripper at the measured joints - reference closest
+  point of the tick's frame| over the tracking ticks, RMS and max of both arms (``ref``), the
+  controller's own tracking error (against its targets) and the ``imitation_error`` (raw targets);
+* ``jumps``: ticks where an arm's target moved more than 30 mm while the raw target moved less;
+* ``interventions`` (samples the safety layer changed) and the run's wall time.
+
+Solvers: ``controller.SOLVERS`` when the controller exposes it (a whole-body ``wb`` included),
+else ``ik.SOLVERS``. Processes: at most 2 (``--jobs``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))  # the independent reference lives beside the tests
+
+CORPUS = ROOT / "data" / "corpus"
+RESULTS = ROOT / "bench" / "results"
+ARMS = ("LArm", "RArm")
+JUMP_M = 0.03
+LIFT_SOLE_M = 0.01
+
+
+def solver_list() -> tuple[str, ...]:
+    from naoteleop import controller, ik
+
+    return tuple(getattr(controller, "SOLVERS", ik.SOLVERS))
+
+
+def _frame_of_tick(frame_times: np.ndarray, tick_times: np.ndarray) -> np.ndarray:
+    return np.clip(np.searchsorted(frame_times, tick_times + 1e-9, side="right") - 1, 0, len(frame_times) - 1)
+
+
+def person_lifts(motion: Any, targets: Any) -> list[tuple[float, float, str]]:
+    """(person's lift time, end of the one-leg period, support side) of each one-leg period."""
+    out = []
+    t0 = float(motion.times[0])
+    leg = motion.leg_length()
+    for side in ("left", "right"):
+        swing = "right_foot" if side == "left" else "left_foot"
+        stand = "left_foot" if side == "left" else "right_foot"
+        dz = motion.joint(swing)[:, 2] - motion.joint(stand)[:, 2]
+        for start, end in targets.support_periods(side):
+            if end - start < 0.3:
+                continue
+            times = motion.times - t0
+            window = (times >= start - 0.3) & (times <= end) & (dz > 0.05 * leg)
+            lift_t = float(times[np.argmax(window)]) if window.any() else start
+            out.append((lift_t, end, side))
+    return sorted(out)
+
+
+def robot_lift_latencies(log: Any, lifts: list[tuple[float, float, str]]) -> list[float | None]:
+    from naoteleop import balance
+
+    names = log.joint_names
+    out: list[float | None] = []
+    for lift_t, end, side in lifts:
+        swing = "right" if side == "left" else "left"
+        latency = None
+        for k in np.nonzero((log.times >= lift_t - 0.3) & (log.times <= end + 0.5))[0]:
+            angles = dict(zip(names, log.measured[k].tolist(), strict=True))
+            if balance.sole_clearances(angles, side)[swing] > LIFT_SOLE_M:
+                latency = max(float(log.times[k]) - lift_t, 0.0)
+                break
+        out.append(latency)
+    return out
+
+
+def run_clip(clip: dict[str, Any], backends: list[str], solvers: list[str]) -> list[dict[str, Any]]:
+    import reach_reference as ref
+
+    from naoteleop import controller, retarget, sources
+    from naoteleop.robots.base import make_robot
+
+    motion = sources.load(str(CORPUS / clip["file"]))
+    targets = retarget.retarget(motion)
+    frame_times = np.asarray(motion.times) - float(motion.times[0])
+    t0 = time.perf_counter()
+    reference = {c: ref.closest_reachable_series(c, targets.points[c]) for c in ARMS}
+    ref_s = time.perf_counter() - t0
+    lifts = person_lifts(motion, targets)
+    rows = []
+    for backend in backends:
+        for solver in solvers:
+            config = controller.ControllerConfig(solver=solver)
+            log = controller.run(motion, make_robot(backend), config)
+            metrics = controller.run_metrics(log)
+            fi = _frame_of_tick(frame_times, log.times)
+            err_ref, jumps, own = [], 0, []
+            for c in ARMS:
+                tracking = np.all(np.isfinite(log.targets[c]), axis=1)
+                e = np.linalg.norm(log.reached[c] - reference[c][fi], axis=1)[tracking]
+                err_ref.append(e)
+                own_e = np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking]
+                own.append(own_e)
+                step = np.linalg.norm(np.diff(log.targets[c], axis=0), axis=1)
+                raw_step = np.linalg.norm(np.diff(targets.points[c][fi], axis=0), axis=1)
+                jumps += int(np.sum((step > JUMP_M) & (raw_step < JUMP_M)))
+            e_all = np.concatenate(err_ref) if err_ref else np.zeros(0)
+            own_all = np.concatenate(own)
+            imitation = metrics.get("imitation_error") or {}
+            latencies = metrics.get("lift_latency_s")
+            if latencies is None:
+                latencies = robot_lift_latencies(log, lifts)
+            rows.append(
+                {
+                    "clip": clip["name"], "rig": clip["rig"], "held_out": clip["held_out"],
+                    "backend": backend, "solver": solver, "fell": bool(metrics.get("fell")),
+                    "duration_s": float(frame_times[-1]),
+                    "lifts": len(lifts), "lift_latency_s": latencies,
+                    "refused_lifts": metrics.get("refused_lifts"), "limited_s": metrics.get("limited_s"),
+                    "arm_ref_rms_m": float(np.sqrt(np.mean(e_all**2))) if len(e_all) else None,
+                    "arm_ref_max_m": float(np.max(e_all)) if len(e_all) else None,
+                    "arm_own_rms_m": float(np.sqrt(np.mean(own_all**2))) if len(own_all) else None,
+                    "arm_own_max_m": float(np.max(own_all)) if len(own_all) else None,
+                    "imitation_rms_m": max((v["rms_error_m"] for v in imitation.values()), default=None),
+                    "target_jumps": jumps,
+                    "interventions": metrics.get("safety_interventions"),
+                    "tracked_fraction": metrics.get("tracked_fraction"),
+                    "wall_s": metrics.get("wall_s"), "reference_s": ref_s,
+                }
+            )  # fmt: skip
+            print(f"{clip['name']} {backend} {solver}: fell={rows[-1]['fell']}", file=sys.stderr, flush=True)
+    return rows
+
+
+def _mm(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{1000 * v:.0f}"
+
+
+def _latencies(v: list[float | None]) -> str:
+    if not v:
+        return "-"
+    return " ".join("miss" if x is None else f"{x:.2f}" for x in v)
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    head = (
+        "| clip | rig | backend | solver | fell | lift latency [s] | arm err vs ref RMS / max [mm] "
+        "| own RMS / max [mm] | imitation RMS [mm] | jumps | interventions | limited [s] | wall [s] |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| {r['clip']} | {r['rig']} | {r['backend']} | {r['solver']} | {'**yes**' if r['fell'] else 'no'} "
+        f"| {_latencies(r['lift_latency_s'])} | {_mm(r['arm_ref_rms_m'])} / {_mm(r['arm_ref_max_m'])} "
+        f"| {_mm(r['arm_own_rms_m'])} / {_mm(r['arm_own_max_m'])} | {_mm(r['imitation_rms_m'])} "
+        f"| {r['target_jumps']} | {r['interventions']} | "
+        f"{'-' if r['limited_s'] is None else format(r['limited_s'], '.1f')} | {r['wall_s']:.1f} |"
+        for r in rows
+    ]
+    return head + "\n".join(lines) + "\n"
+
+
+def summary(rows: list[dict[str, Any]]) -> str:
+    out = ["| set | backend | solver | clips | falls | worst arm max vs ref [mm] | worst lift latency [s] |",
+           "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for held in (False, True):
+        for backend in sorted({r["backend"] for r in rows}):
+            for solver in sorted({r["solver"] for r in rows}):
+                sel = [
+                    r
+                    for r in rows
+                    if r["held_out"] == held and r["backend"] == backend and r["solver"] == solver
+                ]
+                if not sel:
+                    continue
+                lat = [x for r in sel for x in r["lift_latency_s"]]
+                worst = "-" if not lat else ("miss" if None in lat else f"{max(lat):.2f}")
+                worst_err = max((r["arm_ref_max_m"] or 0.0) for r in sel)
+                out.append(
+                    f"| {'held out' if held else 'tuning'} | {backend} | {solver} | {len(sel)} "
+                    f"| {sum(r['fell'] for r in sel)} | {_mm(worst_err)} | {worst} |"
+                )
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help="write bench/results/real_motion.{json,md}")
+    parser.add_argument("--clips", nargs="*")
+    parser.add_argument("--backends", nargs="*", default=["kinematic", "mujoco"])
+    parser.add_argument("--solvers", nargs="*", default=None)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
+    clips = [c for c in index if not args.clips or c["name"] in args.clips]
+    solvers = args.solvers or list(solver_list())
+    t0 = time.perf_counter()
+    jobs = max(1, min(args.jobs, 2))
+    with ProcessPoolExecutor(jobs) as pool:
+        futures = [pool.submit(run_clip, c, args.backends, solvers) for c in clips]
+        rows = [r for f in futures for r in f.result()]
+    tuning = [r for r in rows if not r["held_out"]]
+    held = [r for r in rows if r["held_out"]]
+    md = (
+        "Corpus: " + f"{len(clips)} clips ({sum(c['held_out'] for c in clips)} held out), "
+        + f"{len({c['rig'] for c in clips})} rigs; errors against the independent reference.\n\n"
+        + summary(rows) + "\n**Tuning clips**\n\n" + table(tuning)
+        + ("\n**Held-out clips** (never tuned on)\n\n" + table(held) if held else "")
+    )  # fmt: skip
+    print(md)
+    if args.write:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "date": datetime.now(UTC).isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {platform.python_version()}, 2 shared cores",
+            "jobs": jobs, "wall_s": time.perf_counter() - t0,
+        }  # fmt: skip
+        (RESULTS / "real_motion.json").write_text(json.dumps({"meta": meta, "runs": rows}, indent=1) + "\n")
+        (RESULTS / "real_motion.md").write_text(md)
+
+
+if __name__ == "__main__":
+    main()
