@@ -8,6 +8,8 @@ and exit with status 2; Ctrl-C exits with 130.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -25,6 +27,36 @@ DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
 
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (argparse's error then names the flag)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    """argparse type: a number in (0, 1]."""
+    value = _positive_float(text)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {text}")
+    return value
+
+
 def _add_common_run_options(
     p: argparse.ArgumentParser, backends: tuple[str, ...] = ("kinematic", "mujoco", "naoqi")
 ) -> None:
@@ -37,12 +69,18 @@ def _add_common_run_options(
     p.add_argument("--solver", default="dq", choices=("dq", "matrix"), help="IK method (default: dq)")
     p.add_argument(
         "--gain",
-        type=float,
+        type=_non_negative_float,
         default=None,
         metavar="K",
         help="arm IK gain K [1/s] (default: the preset's; the balance keeps its own)",
     )
-    p.add_argument("--damping", type=float, default=None, metavar="k", help="damping k of the dq solver [m]")
+    p.add_argument(
+        "--damping",
+        type=_non_negative_float,
+        default=None,
+        metavar="k",
+        help="damping k of the dq solver [m]",
+    )
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder for metrics.json and plots")
 
 
@@ -136,7 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="seed", choices=("seed", "low"), help="gain set (default: seed)")
-    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control rate (default: 100)")
+    p.add_argument(
+        "--rate", type=_positive_float, default=100.0, metavar="HZ", help="control rate (default: 100)"
+    )
     p.add_argument("--realtime", action="store_true", help="keep to the wall clock on a simulator too")
     p.add_argument("--mirror", action="store_true", help="mirror mode: move like the person's mirror image")
     p.add_argument("--no-balance", action="store_true", help="legs follow their targets without balance")
@@ -153,7 +193,7 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", default=None, help="NAOqi 2.9 token or password (tcps:// only)")
     p.add_argument(
         "--max-speed",
-        type=float,
+        type=_fraction,
         default=0.3,
         metavar="F",
         help="cap on NAOqi's fractionMaxSpeed, in (0, 1] (default: 0.3)",
@@ -217,6 +257,7 @@ def teleoperate(
     :class:`~naoteleop.runlog.RunLog` with its metrics set."""
     from naoteleop import controller, report
 
+    check_out_dir(out)
     config = _controller_config(args)
     robot = _robot(args)  # first: a refused connection must not leave an empty bag behind
     recorder = None
@@ -298,7 +339,9 @@ def _run_demo(args: argparse.Namespace) -> int:
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
             max_speed=0.3, quiet=True, backend=args.backend,
         )  # fmt: skip
-        log = teleoperate(sources.synthetic(motion_name), run_args, args.out / name, name)
+        log = teleoperate(
+            sources.synthetic(motion_name), run_args, args.out / name, name, record=args.out / name / "bag"
+        )  # each run's bag beside its report: open it in Foxglove, or `naoteleop replay` it
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
     for motion_name, logs in motion_runs.items():  # the seed's comparison figures, per motion
@@ -317,7 +360,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from naoteleop import experiments, sources
+    from naoteleop import experiments, report, sources
 
     if args.name not in experiments.EXPERIMENTS and args.name in sources.SYNTHETIC_MOTIONS:
         out = args.out if args.out is not None else Path("out") / args.name
@@ -338,8 +381,8 @@ def _run_experiment(args: argparse.Namespace) -> int:
         gain=args.gain,
         damping=args.damping,
     )
-    shown = {k: metrics[k] for k in ("fell", "max_torso_tilt_deg", "min_com_margin_m") if k in metrics}
-    print(f"{args.name}: {shown}; metrics in {out / 'metrics.json'}")
+    print(report.format_table([(args.name, metrics)]))
+    print(f"metrics: {out / 'metrics.json'}")
     return 0
 
 
@@ -359,10 +402,64 @@ COMMANDS = {
 }
 
 
+def _is_bag(source: object) -> bool:
+    text = str(source)
+    return not text.startswith("synthetic:") and (text.endswith((".bag", ".mcap")) or Path(text).is_dir())
+
+
+def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """(extra, what needs it) for the command in ``args``, checked before any work starts."""
+    needs: list[tuple[str, str]] = []
+    backend = getattr(args, "backend", None)
+    if args.command == "virtual-nao":
+        needs.append(("naoqi", "the virtual NAO"))
+        if args.physics:
+            needs.append(("sim", "virtual-nao --physics"))
+        return needs
+    if backend == "mujoco":
+        needs.append(("sim", "--backend mujoco"))
+    elif backend == "naoqi":
+        needs.append(("naoqi", "--backend naoqi"))
+    if args.command in ("run", "replay", "demo", "experiment"):
+        needs.append(("report", f"naoteleop {args.command}'s report (plots)"))
+    if args.command == "replay" or (args.command == "run" and _is_bag(args.source)):
+        needs.append(("bag", "reading a ROS bag"))
+    if getattr(args, "record", None) is not None:
+        needs.append(("bag", "--record"))
+    return needs
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> Path:
+    """Make sure ``path`` is (or can become) a writable folder, before the run starts."""
+    if path.exists() and not path.is_dir():
+        raise InvalidInputError(f"{flag} {path} is a file, not a folder; give a folder for the report")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(f"{flag} {path}: cannot create the folder ({exc.strerror})") from exc
+    if not os.access(path, os.W_OK):
+        raise InvalidInputError(f"{flag} {path}: the folder is not writable")
+    return path
+
+
+def preflight(args: argparse.Namespace) -> None:
+    """Check the extras and the output paths a command needs before it does any work."""
+    from naoteleop import extras
+
+    for extra, needed_for in required_extras(args):
+        extras.require(extra, needed_for)
+    if getattr(args, "out", None) is not None:
+        check_out_dir(args.out)
+    record = getattr(args, "record", None)
+    if record is not None and Path(record).exists():
+        raise InvalidInputError(f"--record {record} exists already; give a new folder for the bag")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        preflight(args)
         return COMMANDS[args.command](args)
     except NaoTeleopError as exc:
         print(f"naoteleop {args.command}: error: {exc}", file=sys.stderr)

@@ -557,6 +557,14 @@ def write_report(run: RunLog, out_dir: Path | str) -> Path:
 # Several runs
 
 
+SUMMARY_BALANCE_COLUMNS: tuple[tuple[str, str, float], ...] = (
+    # metrics key, column title, scale to the title's unit
+    ("min_com_margin_m", "min CoM margin [mm]", 1000.0),
+    ("max_torso_tilt_deg", "max tilt [deg]", 1.0),
+    ("single_support_s", "one foot [s]", 1.0),
+)
+
+
 def _summary_columns(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> tuple[list[str], list[list[Any]]]:
     chains: list[str] = []
     for _, m in runs:
@@ -564,9 +572,15 @@ def _summary_columns(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> tuple[lis
             if c not in chains:
                 chains.append(c)
     chains.sort(key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else 99, c))
-    header = ["run", "solver", "gain"]
+    balance_columns = [  # shown when some run has them (the balance experiments have no chains)
+        (key, title, scale)
+        for key, title, scale in SUMMARY_BALANCE_COLUMNS
+        if any(m.get(key) is not None for _, m in runs)
+    ]
+    header = ["run", "solver", "gain [1/s]"]
     for c in chains:
         header += [f"{c} rms [mm]", f"{c} max [mm]"]
+    header += [title for _, title, _ in balance_columns]
     header += ["fell", "violations", "tick median [us]", "tick p99 [us]"]
     rows: list[list[Any]] = []
     for name, m in runs:
@@ -576,9 +590,12 @@ def _summary_columns(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> tuple[lis
             for key in ("rms_error_m", "max_error_m"):
                 v = ce.get(key)
                 row.append(None if v is None else float(v) * 1000.0)
+        for key, _, scale in balance_columns:
+            v = m.get(key)
+            row.append(None if v is None else float(v) * scale)
         row.append(m.get("fell"))
-        lim, vel = m.get("limit_violations"), m.get("velocity_violations")
-        row.append(None if lim is None and vel is None else int(lim or 0) + int(vel or 0))
+        counts = [m.get(k) for k in ("limit_violations", "velocity_violations", "rate_violations")]
+        row.append(None if all(v is None for v in counts) else sum(int(v or 0) for v in counts))
         tick = m.get("tick_us") or {}
         row += [tick.get("median"), tick.get("p99")]
         rows.append(row)
