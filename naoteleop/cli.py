@@ -2,7 +2,8 @@
 
 Each sub-command imports what it needs only when it runs, so ``naoteleop --help`` is fast and
 needs no optional dependency. Errors of the project (:class:`NaoTeleopError`) print one line
-and exit with status 2; Ctrl-C exits with 130.
+and exit with status 2; a run in which the robot fell exits with status 3 (one line on stderr
+says when and why); Ctrl-C exits with 130.
 """
 
 from __future__ import annotations
@@ -301,7 +302,21 @@ def _run_run(args: argparse.Namespace) -> int:
     _print_run(label, metrics, out)
     if args.record is not None:
         print(f"bag: {args.record}")
-    return 0
+    return _fall_status(metrics)
+
+
+FELL_STATUS = 3
+"""Exit status of a run in which the robot fell."""
+
+
+def _fall_status(metrics: Mapping[str, Any]) -> int:
+    """0, or :data:`FELL_STATUS` after one line on stderr if the robot fell."""
+    if not metrics.get("fell"):
+        return 0
+    at = metrics.get("fell_at_s")
+    when = f" at t = {at:.2f} s" if isinstance(at, (int, float)) else ""
+    print(f"naoteleop: the robot fell{when}: {metrics.get('fall_reason', 'fall detected')}", file=sys.stderr)
+    return FELL_STATUS
 
 
 def _run_replay(args: argparse.Namespace) -> int:
@@ -321,7 +336,7 @@ def _run_replay(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("out") / label
     metrics = teleoperate(motion, args, out, label).metrics
     _print_run(label, metrics, out)
-    return 0
+    return _fall_status(metrics)
 
 
 def _run_demo(args: argparse.Namespace) -> int:

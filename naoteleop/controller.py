@@ -43,6 +43,7 @@ import numpy as np
 from naoteleop import balance, ik, kinematics, nao
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
+from naoteleop.reach import ArmReach
 from naoteleop.retarget import Retargeter, TargetFrame
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.runlog import RunLog
@@ -177,6 +178,8 @@ class Controller:
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
         self.interventions = 0  # joint samples the safety layer had to change (NaN, limit, speed)
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
+        self.reach = ArmReach(q=self.reach_q)  # shares reach_q: the ready posture warm-starts it
+        self.reach_limited = False
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
         self.last_valid_t = -math.inf
@@ -206,17 +209,15 @@ class Controller:
 
         The seed's rescaling keeps a target within the arm's length but not within its joint
         limits: a person raises an arm sideways to 90 degrees, NAO's ShoulderRoll stops at 76.
-        The closest reachable point comes from a warm-started :func:`naoteleop.ik.solve` (the dq
-        solver, whatever the control solver, so that both are measured against one reference).
+        The closest reachable point comes from :class:`naoteleop.reach.ArmReach` (the dq solver
+        from the warm start and from the nearest postures of a workspace table, whatever the
+        control solver, so that both are measured against one target); a branch flip of that
+        point moves at the arm's speed and sets :attr:`reach_limited` (no velocity is fed
+        forward from such a frame).
         """
         points = dict(frame.points)
-        for chain in ARM_CHAINS:
-            result = ik.solve(
-                chain, frame.points[chain], q0=self.reach_q[chain], method="dq",
-                tolerance_m=1e-4, max_iterations=15, restarts=0,
-            )  # fmt: skip
-            self.reach_q[chain] = result.q
-            points[chain] = result.position
+        arms, self.reach_limited = self.reach.update(frame.time, {c: frame.points[c] for c in ARM_CHAINS})
+        points.update(arms)
         self.raw_points = dict(frame.points)
         return TargetFrame(
             frame.time, points, frame.support, frame.valid, frame.flags, frame.foot_offset, frame.chain_valid
@@ -253,7 +254,8 @@ class Controller:
             self.frame_period = dt_frame
             for c in nao.CHAINS:
                 moved = (frame.points[c] - previous.points[c]) / dt_frame
-                self.frame_velocity[c] = moved if c in fresh else np.zeros(3)
+                jumped = self.reach_limited and c in ARM_CHAINS  # no velocity from a branch flip
+                self.frame_velocity[c] = moved if c in fresh and not jumped else np.zeros(3)
         else:
             self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
         if self.stance is None and frame.support == "double":
@@ -424,6 +426,11 @@ class RunOptions:
 
 
 NAN3 = np.full(3, np.nan)
+FALL_TILT_DEG = 45.0
+"""A torso inclined further than this [deg] has fallen (the run stops; ``naoteleop run`` exits 3)."""
+FALL_TORSO_HEIGHT_M = 0.2
+"""A torso lower than this above the floor [m] has fallen (NAO's stands at about 0.33 m; sitting
+or kneeling it is lower than 0.2 m), where the backend measures it."""
 MEASURED_LIMIT_TOLERANCE_RAD = 0.02
 """A measured angle counts as a limit violation beyond this (MuJoCo's limits are soft)."""
 
@@ -450,6 +457,9 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     targets_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
     reached_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
     stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0, "fell": False}
+    fall: dict[str, Any] = {}
+    clip_ticks = 0  # ticks within the clip's span (tracked_fraction counts these only)
+    lost_in_clip = 0
     next_frame = 0
     last_progress = 0.0
     wall0 = time.perf_counter()
@@ -481,7 +491,13 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             state = robot.read()
             stats["lost_ticks"] += info.mode != "track"
             stats["eased_ticks"] += info.mode == "ease"
-            stats["fell"] = stats["fell"] or state.fell
+            if t <= times[-1] + 1e-9:
+                clip_ticks += 1
+                lost_in_clip += info.mode != "track"
+            reason = fall_reason(state)
+            if reason is not None and not stats["fell"]:
+                fall = {"fell_at_s": t, "fall_reason": reason}
+            stats["fell"] = stats["fell"] or reason is not None
             readings = controller.measured_angles(state)
             measured = np.array([readings[n] for n in JOINT_NAMES])
             rows["t"].append(t)
@@ -548,7 +564,8 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         **violations(log, dt),
         "max_foot_clearance_m": max(clearance, default=0.0),
         "safety_interventions": controller.interventions if controller is not None else 0,
-        "tracked_fraction": 1.0 - stats["lost_ticks"] / max(len(rows["t"]), 1),
+        "tracked_fraction": 1.0 - lost_in_clip / max(clip_ticks, 1),
+        **fall,
         "imitation_error": {
             chain: {"rms_error_m": float(np.sqrt(np.mean(np.square(e)))), "max_error_m": float(np.max(e))}
             for chain, e in raw_error.items()
@@ -557,6 +574,20 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         "dt": dt,
     }
     return log
+
+
+def fall_reason(state: RobotState) -> str | None:
+    """Why ``state`` is a fall (the backend's verdict, a tilt past :data:`FALL_TILT_DEG`, the torso
+    below :data:`FALL_TORSO_HEIGHT_M`), or None if the robot stands."""
+    tilt = math.degrees(math.hypot(state.torso_angle_x, state.torso_angle_y))
+    if math.isfinite(tilt) and tilt > FALL_TILT_DEG:
+        return f"torso tilted {tilt:.0f} deg (more than {FALL_TILT_DEG:.0f})"
+    height = state.extra.get("torso_height_m")
+    if height is not None and math.isfinite(height) and height < FALL_TORSO_HEIGHT_M:
+        return f"torso {100 * height:.0f} cm above the floor (less than {100 * FALL_TORSO_HEIGHT_M:.0f})"
+    if state.fell:
+        return "the backend reports a fall (a body other than a sole on the floor)"
+    return None
 
 
 def _foot_clearance(state: RobotState, measured: FloatArray, support: str) -> float:
@@ -577,6 +608,7 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
         "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
+        "fell_at_s", "fall_reason",
     )  # fmt: skip
     return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
 

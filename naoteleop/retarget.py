@@ -21,8 +21,10 @@ Support (seed 3.4.6, figure 3.10): ``"double"``, ``"left"`` (the person stands o
 foot, the right one is lifted) or ``"right"``, from the height difference of the ankles in
 the world frame relative to the person's leg length, with hysteresis (lift above ``raise_ratio``
 = 5 % of the leg length, put down below ``release_ratio`` = 2.5 %), a condition that must hold for
-``confirm_time`` and a minimum dwell time ``min_dwell`` in each state; a switch from one foot to
-the other always passes through ``"double"``.
+``confirm_samples`` = 4 consecutive samples and at least ``confirm_time`` = 0.05 s (so a 1-3 frame
+glitch of one foot, as Kinect trackers give, switches nothing, while a lifted foot is caught
+within max(0.05 s, 3 frame periods): 0.1 s at 30 Hz), and a minimum dwell time ``min_dwell`` =
+0.1 s in each state; a switch from one foot to the other always passes through ``"double"``.
 
 ``foot_offset`` (N, 3): the swing foot's sole target minus the support foot's, in the torso frame at
 robot scale; in double support the left minus the right. It is what the balance layer needs to
@@ -158,30 +160,39 @@ class SupportDetector:
         leg_length: the person's hip -> knee -> ankle length [m].
         raise_ratio / release_ratio: lift / put-down thresholds as fractions of ``leg_length``.
         confirm_time: how long a switch condition must hold [s].
+        confirm_samples: in how many consecutive samples it must hold (a glitch of fewer frames
+            is ignored whatever the frame rate).
         min_dwell: minimum time in a state before leaving it [s].
     """
 
     leg_length: float
     raise_ratio: float = 0.05
     release_ratio: float = 0.025
-    confirm_time: float = 0.1
-    min_dwell: float = 0.2
+    confirm_time: float = 0.05
+    min_dwell: float = 0.1
+    confirm_samples: int = 4
     state: str = "double"
     since: float = -np.inf
     pending_since: float | None = None
+    pending_count: int = 0
+    pending_target: str | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.leg_length) and self.leg_length > 0):
             raise InvalidInputError(f"SupportDetector: leg_length must be > 0, got {self.leg_length}")
         if not 0 < self.release_ratio < self.raise_ratio:
             raise InvalidInputError("SupportDetector: need 0 < release_ratio < raise_ratio")
+        if self.confirm_samples < 1:
+            raise InvalidInputError(
+                f"SupportDetector: confirm_samples must be >= 1, got {self.confirm_samples}"
+            )
 
     def update(self, t: float, dz: float, ok: bool = True) -> str:
         """New state after a sample at ``t`` of ``dz`` = left ankle height - right ankle height [m]."""
         if self.since == -np.inf:
             self.since = t
         if not ok or not np.isfinite(dz):
-            self.pending_since = None
+            self.pending_since, self.pending_count = None, 0
             return self.state
         up = self.raise_ratio * self.leg_length
         down = self.release_ratio * self.leg_length
@@ -192,18 +203,31 @@ class SupportDetector:
         else:
             target = "double" if -dz < down else None
         if target is None:
-            self.pending_since = None
+            self.pending_since, self.pending_count = None, 0
             return self.state
-        if self.pending_since is None:
-            self.pending_since = t
-        if t - self.pending_since + 1e-9 >= self.confirm_time and t - self.since + 1e-9 >= self.min_dwell:
+        if self.pending_since is None or target != self.pending_target:
+            self.pending_since, self.pending_count, self.pending_target = t, 0, target
+        self.pending_count += 1
+        held = (
+            t - self.pending_since + 1e-9 >= self.confirm_time and self.pending_count >= self.confirm_samples
+        )
+        if held and t - self.since + 1e-9 >= self.min_dwell:
             self.state = target
             self.since = t
-            self.pending_since = None
+            self.pending_since, self.pending_count = None, 0
         return self.state
 
 
-SUPPORT_OPTIONS: tuple[str, ...] = ("raise_ratio", "release_ratio", "confirm_time", "min_dwell")
+SUPPORT_OPTIONS: tuple[str, ...] = (
+    "raise_ratio",
+    "release_ratio",
+    "confirm_time",
+    "min_dwell",
+    "confirm_samples",
+)
+LEG_LENGTH_RANGE_M = (0.3, 1.5)
+"""Hip -> knee -> ankle lengths a person can have [m]; a frame measuring outside (a tracker's
+outlier, an overflowing coordinate) does not set the support thresholds."""
 
 
 def _detector(leg_length: float, options: Mapping[str, float] | None) -> SupportDetector:
@@ -215,8 +239,9 @@ def _detector(leg_length: float, options: Mapping[str, float] | None) -> Support
         leg_length,
         raise_ratio=float(opts.get("raise_ratio", 0.05)),
         release_ratio=float(opts.get("release_ratio", 0.025)),
-        confirm_time=float(opts.get("confirm_time", 0.1)),
-        min_dwell=float(opts.get("min_dwell", 0.2)),
+        confirm_time=float(opts.get("confirm_time", 0.05)),
+        min_dwell=float(opts.get("min_dwell", 0.1)),
+        confirm_samples=int(opts.get("confirm_samples", 4)),
     )
 
 
@@ -446,9 +471,10 @@ class Retargeter:
         local = (ends[:, 1:] - ends[:, :-1]) @ self.last_R
         if self.mirror:
             local = local * _MIRROR_Y
-        norms = np.sqrt(np.add.reduce(local * local, axis=-1))  # np.linalg.norm(local, axis=-1)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflowing joint: inf, not ok below
+            norms = np.sqrt(np.add.reduce(local * local, axis=-1))  # np.linalg.norm(local, axis=-1)
         chain_seen = self.seen[self._chain_idx].all(axis=1)
-        ok = (norms > 1e-9).all(axis=1)
+        ok = ((norms > 1e-9) & np.isfinite(norms)).all(axis=1)
         update = ok & chain_seen
         self._last_dirs[update] = local[update] / norms[update][..., None]
         all_seen = bool(chain_seen.all())
@@ -465,8 +491,9 @@ class Retargeter:
         lf, rf = self._lf, self._rf
         if self.detector is None and self.seen[self._leg_idx].all():
             legs = pos_arr[self._leg_idx].reshape(2, 3, 3)
-            leg_length = 0.5 * float(np.linalg.norm(np.diff(legs, axis=1), axis=-1).sum())
-            if leg_length > 0:
+            with np.errstate(all="ignore"):  # a coordinate near 1e200 overflows: not a person
+                leg_length = 0.5 * float(np.linalg.norm(np.diff(legs, axis=1), axis=-1).sum())
+            if LEG_LENGTH_RANGE_M[0] <= leg_length <= LEG_LENGTH_RANGE_M[1]:
                 self.detector = _detector(leg_length, self.support_options)
         if self.detector is not None:
             dz = float(pos_arr[lf, 2] - pos_arr[rf, 2])

@@ -50,9 +50,10 @@ OPENNI_JOINTS: tuple[str, ...] = (
 
 
 # Drillis & Contini (1966) segment proportions of stature H used by :meth:`Motion.standing_height`:
-# the ankle joint stands at 0.039 H and the head centre at about 0.935 H, so the head-centre to
-# ankle distance of a person standing straight is 0.896 H.
-HEAD_TO_ANKLE_FRACTION = 0.896
+# the ankle joint stands at 0.039 H, the hip joint at 0.52 H and the shoulder joint at 0.818 H, so
+# the ankle -> knee -> hip -> shoulder-line distance of a person standing straight is 0.779 H.
+# (The head is not used: rigs put its joint and End Site anywhere from the neck to the skull top.)
+SHOULDER_TO_ANKLE_FRACTION = 0.818 - 0.039
 
 
 def mirror_name(name: str) -> str:
@@ -281,14 +282,15 @@ class Motion:
     # --- body measures --------------------------------------------------------------------------
 
     def segment_length(self, a: str, b: str) -> float:
-        """Median over frames where both are valid of the distance between joints ``a`` and ``b`` [m]
-        (NaN-free: 0 if never both valid)."""
+        """Median over frames where both are valid (and the distance finite) of the distance between
+        joints ``a`` and ``b`` [m] (NaN-free: 0 if never both valid)."""
         ia, ib = self.index(a), self.index(b)
-        ok = self.valid[:, ia] & self.valid[:, ib]
+        with np.errstate(all="ignore"):  # an overflowing coordinate gives inf: left out below
+            d = np.linalg.norm(self.positions[:, ia] - self.positions[:, ib], axis=-1)
+        ok = self.valid[:, ia] & self.valid[:, ib] & np.isfinite(d)
         if not ok.any():
             return 0.0
-        d = np.linalg.norm(self.positions[ok, ia] - self.positions[ok, ib], axis=-1)
-        return float(np.median(d))
+        return float(np.median(d[ok]))
 
     def leg_length(self) -> float:
         """Mean over both legs of thigh + shank (hip -> knee -> ankle) [m]."""
@@ -301,20 +303,28 @@ class Motion:
     def standing_height(self) -> float:
         """Estimated stature [m] of the person, whatever their posture.
 
-        The straight-standing head-centre-to-ankle distance is the sum of the median segment
-        lengths ankle -> knee -> hip (mean of both legs), mid-hip -> neck and neck -> head;
-        by Drillis & Contini's proportions it is 0.896 of the stature (ankle at 0.039 H, head
-        centre at 0.935 H), so the result is that sum / 0.896.
+        From landmarks that every rig has (hips, knees, ankles, shoulders; not the head, whose
+        joint and End Site rigs place anywhere from the neck to the skull top): the straight-
+        standing ankle-to-shoulder-line distance is the sum of the median segment lengths
+        ankle -> knee -> hip (mean of both legs) and mid-hip -> mid-shoulder; by Drillis &
+        Contini's proportions it is 0.779 of the stature (ankle at 0.039 H, shoulder joints at
+        0.818 H), so the result is that sum / 0.779. Non-finite or overflowing positions are
+        left out; 0 if nothing is measurable.
         """
-        mid_hip = 0.5 * (
-            self.positions[:, self.index("left_hip")] + self.positions[:, self.index("right_hip")]
-        )
-        neck = self.positions[:, self.index("neck")]
-        ok = self.valid[:, self.index("left_hip")] & self.valid[:, self.index("right_hip")]
-        ok &= self.valid[:, self.index("neck")]
-        trunk = float(np.median(np.linalg.norm(neck[ok] - mid_hip[ok], axis=-1))) if ok.any() else 0.0
-        head = self.segment_length("neck", "head")
-        return (self.leg_length() + trunk + head) / HEAD_TO_ANKLE_FRACTION
+
+        def mid(a: str, b: str) -> tuple[FloatArray, BoolArray]:
+            ia, ib = self.index(a), self.index(b)
+            with np.errstate(all="ignore"):
+                m = 0.5 * (self.positions[:, ia] + self.positions[:, ib])
+            return m, self.valid[:, ia] & self.valid[:, ib]
+
+        mid_hip, ok_hip = mid("left_hip", "right_hip")
+        mid_shoulder, ok_shoulder = mid("left_shoulder", "right_shoulder")
+        with np.errstate(all="ignore"):
+            d = np.linalg.norm(mid_shoulder - mid_hip, axis=-1)
+        ok = ok_hip & ok_shoulder & np.isfinite(d)
+        trunk = float(np.median(d[ok])) if ok.any() else 0.0
+        return (self.leg_length() + trunk) / SHOULDER_TO_ANKLE_FRACTION
 
 
 def heading_rotation(motion_positions: FloatArray, names: tuple[str, ...], frame: int = 0) -> FloatArray:

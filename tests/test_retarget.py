@@ -24,6 +24,7 @@ from naoteleop.skeleton import OPENNI_JOINTS, Motion, mirror_name
 from naoteleop.sources import SYNTHETIC_MOTIONS, load, synthetic
 
 MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
+CORPUS = Path(__file__).resolve().parent.parent / "data" / "corpus"
 CLIPS = ("01_01.bvh", "131_01.bvh", "131_03.bvh")
 
 # Independent reference: Aldebaran's published NAO H25 V5 lengths (DESIGN.md, URDF)
@@ -170,11 +171,31 @@ def test_support_detector_hysteresis_dwell_and_double_between() -> None:
     assert seq == ["double", "right", "double", "left"]
     i_double = states.index("double", states.index("right"))
     i_left = states.index("left")
-    assert t[i_left] - t[i_double] >= 0.2 - 1e-9  # dwell in double
+    assert t[i_left] - t[i_double] >= d.min_dwell - 1e-9  # dwell in double
     # between the thresholds after lifting: stays lifted (hysteresis)
     d = SupportDetector(leg_length=1.0)
     dz = np.where(t < 1.0, 0.1, 0.03)
     assert [d.update(float(a), float(b)) for a, b in zip(t, dz, strict=True)][-1] == "right"
+
+
+@pytest.mark.parametrize("fps", [15.0, 30.0, 60.0, 120.0])
+def test_support_detector_ignores_short_glitches_and_catches_lifts_fast(fps: float) -> None:
+    """A 1-3 frame jump of one foot (a tracker's glitch) switches nothing at any frame rate; a
+    real lift (the ankle rising at 0.5 m/s to 20 cm) is caught within max(0.05 s, 3 frame
+    periods) of crossing the raise threshold (0.1 s at 30 Hz)."""
+    t = np.arange(0, 4, 1 / fps)
+    for frames in (1, 2, 3):
+        d = SupportDetector(leg_length=0.8)
+        dz = np.zeros_like(t)
+        i = int(1.0 * fps)
+        dz[i : i + frames] = -0.25  # the right ankle 25 cm above the left one for `frames` frames
+        assert {d.update(float(a), float(b)) for a, b in zip(t, dz, strict=True)} == {"double"}, frames
+    d = SupportDetector(leg_length=0.8)
+    dz = -np.clip((t - 1.0) * 0.5, 0.0, 0.2)  # right foot rises from t = 1 s
+    states = [d.update(float(a), float(b)) for a, b in zip(t, dz, strict=True)]
+    crossing = t[np.argmax(-dz > 0.05 * 0.8)]
+    caught = t[states.index("left")]
+    assert 0.0 <= caught - crossing <= max(0.05, 3 / fps) + 1e-9
 
 
 def _glitchy(name: str = "both-arms") -> Motion:
@@ -250,3 +271,24 @@ def test_reset_starts_over_with_the_same_options() -> None:
         assert a.support == b.support
         for chain in CHAINS:
             np.testing.assert_array_equal(a.points[chain], b.points[chain])
+
+
+def test_stature_from_landmarks_every_rig_has() -> None:
+    """The same CMU skeleton written by four rigs (a HeadTop_End 18 cm above the head joint, a
+    zero-length head End Site, inches Z-up, metres) measures the same stature: it comes from
+    ankles, knees, hips and shoulders, not from where a rig puts the head."""
+    names = ("cmu_131_03", "mixamo_tpose_131_03", "biped_131_03_mirror", "lr_punches", "cmu_kicks")
+    statures = [load(CORPUS / f"{n}.bvh").meta["stature_m"] for n in names]
+    assert max(statures) - min(statures) < 0.01, statures
+    assert 1.4 < statures[0] < 1.7
+
+
+def test_streaming_leg_length_ignores_an_overflowing_first_frame() -> None:
+    m = synthetic("left-leg-raise")
+    pos = np.array(m.positions)
+    pos[0, m.index("left_knee")] = (1e200, -1e200, 1e200)
+    r = Retargeter()
+    frames = [r.update(f) for f in m.replace(positions=pos).frames()]
+    assert r.detector is not None and 0.3 < r.detector.leg_length < 1.5
+    assert {f.support for f in frames} == {"double", "right"}  # the left foot is lifted
+    assert all(np.all(np.isfinite(p)) for f in frames for p in f.points.values())

@@ -97,8 +97,8 @@ def test_fill_invalid_leading_and_never_valid() -> None:
 
 def test_standing_height_of_straight_body() -> None:
     m = Motion.from_joints(np.arange(5), _standing())
-    # independent: head-centre to ankle height of a straight stance = 0.896 of stature
-    expected = (1.62 - 0.07) / 0.896
+    # independent: ankle to shoulder-joint height of a straight stance = (0.818 - 0.039) of stature
+    expected = (1.42 - 0.07) / 0.779
     assert m.standing_height() == pytest.approx(expected, rel=1e-3)
     assert m.leg_length() == pytest.approx(0.83)
 

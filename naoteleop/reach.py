@@ -1,0 +1,142 @@
+"""The arms' closest reachable point, found correctly on every frame, and moved without jumps.
+
+A retargeted hand target can lie outside what NAO's arm reaches within its joint limits (a person
+raises an arm sideways to 90 degrees, NAO's ShoulderRoll stops at 76). The controller's arm target
+is then the closest reachable point; two things go wrong with a warm-started local search alone:
+it gets *stuck* in a local minimum against the limits (the target then lies far from a point the
+arm does reach), and when it escapes, the point *jumps*.
+
+:class:`ArmReach` keeps, per arm, the last solution and a coarse table of the arm's workspace (a
+joint grid, built once): each frame it solves from the warm start and, unless that reaches the
+target, also from the table's nearest postures to the target, and keeps the closest result (the
+warm one unless another is closer by more than ``switch_margin_m``, so that equal branches do not
+alternate). A change of the closest point that the person's target did not make (a branch
+flip: the point moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at
+``max_speed_m_s`` toward the new point (and never more than ``max_step_m`` per frame beyond what
+the raw target moved), never a jump, and the frame is marked ``limited`` (the controller then
+feeds no velocity forward from it).
+
+Solutions come from :func:`naoteleop.ik.solve` (dq, clamped at the limits); the table from
+batched modified-DH forward kinematics of :mod:`naoteleop.kinematics`' chain data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cache
+
+import numpy as np
+
+from naoteleop import ik, kinematics, nao
+from naoteleop.nao import FloatArray
+
+ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
+GRID_STEPS = (13, 9, 13, 9)
+"""Grid points over ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll (WristYaw at 0): 13 689."""
+
+
+def batched_positions(chain: str, q: FloatArray) -> FloatArray:
+    """(M, 3) effector positions in the torso frame for (M, n) joint angles (modified DH)."""
+    model = nao.chain(chain)
+    fixed, theta0, d = kinematics._fixed_link_parts(chain)
+    theta = theta0[None, :] + q
+    M, n = q.shape
+    c, s = np.cos(theta), np.sin(theta)
+    T = np.broadcast_to(model.T_torso_from_base, (M, 4, 4)).copy()
+    for i in range(n):
+        moving = np.zeros((M, 4, 4))
+        moving[:, 0, 0] = c[:, i]
+        moving[:, 0, 1] = -s[:, i]
+        moving[:, 1, 0] = s[:, i]
+        moving[:, 1, 1] = c[:, i]
+        moving[:, 2, 2] = 1.0
+        moving[:, 2, 3] = d[i]
+        moving[:, 3, 3] = 1.0
+        T = T @ (fixed[i] @ moving)
+    return np.asarray((T @ model.T_last_from_effector)[:, :3, 3])
+
+
+@cache
+def workspace_table(chain: str) -> tuple[FloatArray, FloatArray]:
+    """((M, 5) postures, (M, 3) gripper positions) of the arm's joint grid (limits inclusive)."""
+    lower, upper = nao.limits(chain)
+    axes = [np.linspace(lower[i], upper[i], n) for i, n in enumerate(GRID_STEPS)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 4)
+    q = np.zeros((len(grid), nao.chain(chain).dof))
+    q[:, :4] = grid
+    q[:, 4:] = np.clip(0.0, lower[4:], upper[4:])
+    return q, batched_positions(chain, q)
+
+
+@dataclass
+class ArmReach:
+    """Per-arm state of the closest-reachable-point search (see the module docstring).
+
+    Args:
+        q: {chain: (5,) warm start [rad]}.
+        tolerance_m: a target is reached within this [m].
+        candidates: the table's nearest postures solved from besides the warm start.
+        switch_margin_m: another solution replaces the warm one if closer by more than this [m].
+        jump_tolerance_m: the point may move this much more than the raw target per frame [m].
+        max_speed_m_s: the speed at which a branch flip is followed [m/s].
+        max_step_m: nor does the point move more than this in a frame, unless the raw target
+            moved more [m].
+    """
+
+    q: dict[str, FloatArray]
+    tolerance_m: float = 5e-4
+    candidates: int = 3
+    switch_margin_m: float = 1e-3
+    jump_tolerance_m: float = 0.01
+    max_speed_m_s: float = 1.0
+    max_step_m: float = 0.025
+    iterations: int = 15
+    point: dict[str, FloatArray] = field(default_factory=dict)  # the last output point
+    raw: dict[str, FloatArray] = field(default_factory=dict)  # the last raw target
+    time: float = -math.inf
+
+    def closest(self, chain: str, target: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(position (3,), posture (5,)) closest to ``target`` found from the warm start and the
+        table's nearest postures; updates the warm start."""
+        best = ik.solve(
+            chain, target, q0=self.q[chain], method="dq", tolerance_m=self.tolerance_m,
+            max_iterations=self.iterations, restarts=0,
+        )  # fmt: skip
+        if best.error_m > self.tolerance_m:
+            q_table, x_table = workspace_table(chain)
+            d = np.einsum("ij,ij->i", x_table - target, x_table - target)
+            near = np.argpartition(d, self.candidates)[: self.candidates]
+            for i in near:
+                result = ik.solve(
+                    chain, target, q0=q_table[i], method="dq", tolerance_m=self.tolerance_m,
+                    max_iterations=2 * self.iterations, restarts=0,
+                )  # fmt: skip
+                if result.error_m < best.error_m - self.switch_margin_m:
+                    best = result
+        self.q[chain] = best.q
+        return best.position, best.q
+
+    def update(self, t: float, targets: dict[str, FloatArray]) -> tuple[dict[str, FloatArray], bool]:
+        """The arms' points for a frame at ``t`` [s] of raw ``targets`` {chain: (3,)}, and whether
+        a branch flip was rate-limited in this frame."""
+        dt = t - self.time
+        out: dict[str, FloatArray] = {}
+        limited = False
+        for chain in ARM_CHAINS:
+            raw = np.asarray(targets[chain], dtype=float)
+            point, _ = self.closest(chain, raw)
+            previous = self.point.get(chain)
+            if previous is not None and 0.0 < dt < 0.5:
+                moved = float(np.linalg.norm(point - previous))
+                raw_moved = float(np.linalg.norm(raw - self.raw[chain]))
+                allowed = raw_moved + max(self.jump_tolerance_m, self.max_speed_m_s * dt)
+                allowed = min(allowed, max(raw_moved, self.max_step_m))
+                if moved > allowed:
+                    point = previous + (point - previous) * (allowed / moved)
+                    limited = True
+            self.point[chain] = point
+            self.raw[chain] = raw
+            out[chain] = point
+        self.time = t
+        return out, limited
