@@ -6,11 +6,18 @@ STAMP := $(VENV)/.installed
 # Debian packages that the tests and optional features need (ROS 1, the browser for page tests, ...).
 # `make install` installs the missing ones with apt-get when run as root; as a user, run the
 # `sudo apt-get install ...` line it prints.
-APT_PACKAGES :=
+APT_PACKAGES := ros-core python3-rospy python3-tf2-ros python3-rosbag python3-roslaunch \
+  python3-rosnode python3-geometry-msgs python3-sensor-msgs python3-visualization-msgs python3-venv
+# ROS 1 (Debian's ros_comm) imports only into Debian's own Python: the ROS nodes run from a second
+# venv made from it that sees the system's packages, with the project and its runtime pins.
+SYSTEM_PYTHON ?= /usr/bin/python3
+ROS_VENV := .venv-ros
+ROS_STAMP := $(ROS_VENV)/.installed
+ROS_PINS := numpy scipy dqrobotics mujoco qi rosbags
 
 .PHONY: install apt demo test lint bench figures clean
 
-install: apt $(STAMP)
+install: apt $(STAMP) $(ROS_STAMP)
 
 apt:
 	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
@@ -29,6 +36,14 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --no-deps qibullet==1.4.6
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
+
+$(ROS_STAMP): pyproject.toml requirements.lock
+	test -x $(ROS_VENV)/bin/python || $(SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
+	grep -E '^($(shell echo $(ROS_PINS) | tr ' ' '|'))==' requirements.lock > $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --pre -r $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	$(ROS_VENV)/bin/python -c "import rospy, tf2_ros, naoteleop.ros.nodes"
+	touch $(ROS_STAMP)
 
 demo: install
 	$(VENV)/bin/naoteleop demo --out out/demo
@@ -49,4 +64,4 @@ figures: install
 	$(PY) bench/render.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(ROS_VENV) out .pytest_cache .mypy_cache .ruff_cache

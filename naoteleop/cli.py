@@ -110,6 +110,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend", default="mujoco", choices=("kinematic", "mujoco"), help="robot (default: mujoco)"
     )
 
+    p_export = sub.add_parser(
+        "export-tf",
+        help="write a motion as an openni_tracker tf bag (for rosbag play into the ROS graph)",
+        description="Write the skeleton of a BVH file, a bag or synthetic:NAME as openni_tracker "
+        "publishes it (children head_1 ... right_foot_1 in openni_depth_frame, one tf message per "
+        "joint, at the clip's frame times): a ROS 1 bag if OUT ends in .bag, else a ROS 2 MCAP bag.",
+    )
+    p_export.add_argument("source", metavar="SOURCE", help="a BVH file, a bag or synthetic:NAME")
+    p_export.add_argument("out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a folder (ROS 2)")
+    p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
+    p_export.add_argument(
+        "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
+    )
+    p_export.add_argument(
+        "--camera-height", type=float, default=1.0, metavar="M", help="camera above the floor [m] (default 1)"
+    )
+
     p_virtual = sub.add_parser(
         "virtual-nao",
         help="serve a simulated NAO over the NAOqi protocol (ALMotion, ALMemory, ...)",
@@ -343,6 +360,26 @@ def _run_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_export_tf(args: argparse.Namespace) -> int:
+    from naoteleop import sources
+    from naoteleop.sources.bag import write_tf_bag
+
+    motion = sources.open_source(args.source)
+    if args.out.exists():
+        raise InvalidInputError(f"{args.out} exists: choose a new name (nothing written)")
+    if args.out.parent != Path(""):
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_tf_bag(
+        args.out,
+        motion,
+        user=args.user,
+        camera_distance=args.camera_distance,
+        camera_height=args.camera_height,
+    )
+    print(f"{args.out}: {len(motion)} frames, {motion.duration:.2f} s, user {args.user}, openni_depth_frame")
+    return 0
+
+
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
@@ -356,6 +393,7 @@ COMMANDS = {
     "demo": _run_demo,
     "experiment": _run_experiment,
     "virtual-nao": _run_virtual_nao,
+    "export-tf": _run_export_tf,
 }
 
 

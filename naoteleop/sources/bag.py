@@ -194,6 +194,15 @@ def _frames_to_motion(
     return Motion(OPENNI_JOINTS, positions, times, motion.valid, source=str(p), meta=meta)
 
 
+def depth_from_canonical(positions: np.ndarray, camera_distance: float, camera_height: float) -> np.ndarray:
+    """(..., 3) canonical positions (person facing +x, z up, floor at 0) [m] as openni_tracker puts
+    them in ``openni_depth_frame``: the person ``camera_distance`` m in front of the camera and
+    facing it, the camera's origin ``camera_height`` m above the floor."""
+    return np.asarray(positions) * np.array([-1.0, -1.0, 1.0]) + np.array(
+        [camera_distance, 0.0, -camera_height]
+    )
+
+
 def write_tf_bag(
     path: str | Path,
     motion: Motion,
@@ -221,7 +230,7 @@ def write_tf_bag(
     # canonical (person faces +x) -> depth frame (person faces the camera, i.e. -x)
     pos = np.asarray(motion.positions)[:, [motion.index(n) for n in OPENNI_JOINTS]]
     valid = np.asarray(motion.valid)[:, [motion.index(n) for n in OPENNI_JOINTS]]
-    depth = pos * np.array([-1.0, -1.0, 1.0]) + np.array([camera_distance, 0.0, -camera_height])
+    depth = depth_from_canonical(pos, camera_distance, camera_height)
 
     def transform(stamp: int, name: str, xyz: np.ndarray) -> Any:
         sec, nsec = divmod(stamp, 1_000_000_000)
