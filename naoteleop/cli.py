@@ -264,18 +264,11 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from naoteleop import record, sources
-    from naoteleop.errors import FileFormatError
-    from naoteleop.skeleton import OPENNI_JOINTS
+    from naoteleop import sources
 
-    try:  # a bag naoteleop recorded: its own reader also reads one cut short by a killed run
-        recording = record.read_bag(args.bag)
-    except FileFormatError:
-        recording = None
-    if recording is not None and any(n in OPENNI_JOINTS for n in recording.skeleton.joint_names):
-        motion = recording.motion()
-    else:  # any other openni_tracker bag (ROS 1 or 2, user suffixes): the bag source
-        motion = sources.open_source(args.bag)
+    # one reader for every bag (naoteleop's own, cut short by a killed run or not, and any other
+    # openni_tracker bag, ROS 1 or 2): sources.load -> sources.bag -> sources.openni_tf
+    motion = sources.open_source(args.bag)
     label = f"replay-{args.bag.stem}"
     out = args.out if args.out is not None else Path("out") / label
     metrics = teleoperate(motion, args, out, label).metrics

@@ -40,3 +40,8 @@ class BackendError(NaoTeleopError, RuntimeError):
 
 class DependencyMissingError(NaoTeleopError, ImportError):
     """An optional dependency is not installed; the message says which extra to install."""
+
+
+class InputLimitError(FileFormatError):
+    """An input file that would take more memory or time than its limit (a decompression bomb, a
+    declared size out of proportion to the file); the message names the file, place and limit."""

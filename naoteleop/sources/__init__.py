@@ -31,7 +31,8 @@ def load(path: str | Path, **options: Any) -> Motion:
         from naoteleop.sources.bvh import load_bvh
 
         return load_bvh(p, **options)
-    if suffix in (".bag", ".mcap") or (p.is_dir() and (p / "metadata.yaml").exists()):
+    bag_folder = p.is_dir() and ((p / "metadata.yaml").exists() or any(p.glob("*.mcap")))
+    if suffix in (".bag", ".mcap") or bag_folder:
         from naoteleop.sources.bag import load_bag
 
         return load_bag(p, **options)

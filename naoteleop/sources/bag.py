@@ -1,16 +1,15 @@
 """Replay of openni_tracker skeletons recorded in ROS bags (ROS 1 ``.bag``, ROS 2 MCAP / bag folder).
 
 Read with the ``rosbags`` package (no ROS install; ``pip install naoteleop[bag]``), imported only
-when a bag is loaded or written.
+when a bag is loaded or written. ROS 2 MCAP bags (a ``.mcap`` file or a bag folder holding one)
+are read by naoteleop's tolerant scanner (:mod:`naoteleop.record.mcap`: a bag cut short by a
+killed run reads up to its last whole chunk; hostile files are refused within fixed limits);
+ROS 1 bags and ROS 2 sqlite3 bags by rosbags' ``AnyReader``.
 
 What is read: ``tf/tfMessage`` or ``tf2_msgs/msg/TFMessage`` messages (on ``/tf`` or any
-topic of that type) whose transforms have the parent ``openni_depth_frame`` (option
-``parent=``; a leading ``/`` is ignored) and a child named after an OpenNI joint, with or
-without a user suffix (``head``, ``head_1``, ``/left_hand_2``...). The user is option ``user=``
-(an int, or ``""`` for no suffix), else the first one seen. openni_tracker sends one message per
-joint with slightly different stamps, so samples are grouped into frames: a frame ends when a
-joint repeats; its time is its first stamp (the header stamp, or the bag's record time where
-the stamp is 0).
+topic of that type, or ``topic=``), handed to the one OpenNI tf reader,
+:func:`naoteleop.sources.openni_tf.read_openni_tf` (parent, children, users and how samples are
+grouped into frames are described there).
 
 Axes: openni_tracker publishes OpenNI's real-world millimetres (X, Y, Z) as
 ``(Z, -X, Y) / 1000`` in ``openni_depth_frame`` (it negates X, then rotates by
@@ -18,7 +17,8 @@ Axes: openni_tracker publishes OpenNI's real-world millimetres (X, Y, Z) as
 z up, right-handed, metres. The person facing the camera faces -x; the motion is turned about z
 so that the person faces +x in the first frame where the hips and shoulders are tracked, and
 shifted so that mid-hip is above the origin there; z stays the camera's unless
-``camera_height=`` (the camera's height above the floor) is given.
+``camera_height=`` (the camera's height above the floor) is given. A bag naoteleop recorded
+(it holds ``/naoteleop/recording``) is in the canonical frame already and is taken as it is.
 
 ``mirror=True``: OpenNI's left/right are mirrored in some setups (the joint called
 ``left_hand`` is the person's right). The option swaps the labels and reflects y, so the
@@ -30,18 +30,18 @@ Joints missing from a frame are marked invalid. Malformed or truncated bags rais
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from naoteleop.errors import DependencyMissingError, FileFormatError
-from naoteleop.skeleton import OPENNI_JOINTS, Motion, face_forward, mirror_name
+from naoteleop.skeleton import OPENNI_JOINTS, Motion
+from naoteleop.sources.openni_tf import OPENNI_PARENT, TF_TYPES, read_openni_tf, tf_motion
 
-TF_TYPES: tuple[str, ...] = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
+__all__ = ["TF_TYPES", "load_bag", "write_tf_bag"]
+
 _TF_DEF = "geometry_msgs/TransformStamped[] transforms\n"
-_CHILD = re.compile(r"^/?(?P<joint>" + "|".join(OPENNI_JOINTS) + r")(?:_(?P<user>\d+))?$")
 
 
 def _rosbags() -> Any:
@@ -70,7 +70,7 @@ def load_bag(
     path: str | Path,
     *,
     user: int | str | None = None,
-    parent: str = "openni_depth_frame",
+    parent: str = OPENNI_PARENT,
     mirror: bool = False,
     topic: str | None = None,
     camera_height: float = 0.0,
@@ -86,12 +86,25 @@ def load_bag(
         camera_height: height of the depth frame's origin above the floor [m], added to z.
     """
     p = Path(path)
+    _rosbags()
+    if p.suffix.lower() == ".mcap" or (p.is_dir() and any(p.glob("*.mcap"))):
+        from naoteleop.record.reader import read_tf_messages
+
+        found = read_tf_messages(p, topic=topic)
+        messages, canonical, extra = found.messages, found.naoteleop, {"complete": found.complete}
+    else:
+        messages, canonical, extra = _anyreader_tf(p, topic), False, {}
+    skeleton = read_openni_tf(messages, source=str(p), parent=parent, user=user)
+    return tf_motion(
+        skeleton, source=str(p), canonical=canonical, mirror=mirror, camera_height=camera_height, meta=extra
+    )
+
+
+def _anyreader_tf(p: Path, topic: str | None) -> list[tuple[int, Any]]:
+    """(record time [ns], decoded tf message) of a ROS 1 bag or ROS 2 sqlite3 bag, in bag order."""
     rb = _rosbags()
-    ros1 = p.suffix == ".bag"
-    want_user = None if user is None else str(user)
-    samples: list[tuple[int, str, str, tuple[float, float, float]]] = []  # (time ns, user, joint, xyz)
     try:
-        with rb.highlevel.AnyReader([p], default_typestore=_typestore(ros1)) as reader:
+        with rb.highlevel.AnyReader([p], default_typestore=_typestore(p.suffix == ".bag")) as reader:
             conns = [
                 c for c in reader.connections if c.msgtype in TF_TYPES and (topic is None or c.topic == topic)
             ]
@@ -101,97 +114,14 @@ def load_bag(
                     + (f" on {topic}" if topic else "")
                     + ")"
                 )
-            parent_name = parent.lstrip("/")
-            for conn, bag_time, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                for tr in msg.transforms:
-                    if tr.header.frame_id.lstrip("/") != parent_name:
-                        continue
-                    m = _CHILD.match(tr.child_frame_id)
-                    if m is None:
-                        continue
-                    uid = m.group("user") or ""
-                    stamp = int(tr.header.stamp.sec) * 1_000_000_000 + int(tr.header.stamp.nanosec)
-                    v = tr.transform.translation
-                    samples.append(
-                        (stamp if stamp > 0 else int(bag_time), uid, m.group("joint"), (v.x, v.y, v.z))
-                    )
+            return [
+                (int(bag_time), reader.deserialize(raw, conn.msgtype))
+                for conn, bag_time, raw in reader.messages(connections=conns)
+            ]
     except FileFormatError:
         raise
     except Exception as exc:  # rosbags raises its own errors, struct errors, EOFError... on bad files
         raise FileFormatError(f"{p}: not a readable ROS bag ({type(exc).__name__}: {exc})") from exc
-    if not samples:
-        raise FileFormatError(
-            f"{p}: no skeleton tf frames (parent {parent!r}, children {', '.join(OPENNI_JOINTS)} with an"
-            " optional _USER suffix)"
-        )
-    users = list(dict.fromkeys(s[1] for s in samples))
-    if want_user is None:
-        want_user = users[0]
-    elif want_user not in users:
-        raise FileFormatError(f"{p}: no user {want_user!r} in the bag; users: {', '.join(users) or '(none)'}")
-    motion = _frames_to_motion(p, [s for s in samples if s[1] == want_user], mirror, want_user)
-    if camera_height:
-        return motion.replace(positions=motion.positions + np.array([0.0, 0.0, float(camera_height)]))
-    return motion
-
-
-def _frames_to_motion(
-    p: Path, samples: list[tuple[int, str, str, tuple[float, float, float]]], mirror: bool, user: str
-) -> Motion:
-    index = {n: i for i, n in enumerate(OPENNI_JOINTS)}
-    frames_t: list[int] = []
-    frames_pos: list[np.ndarray] = []
-    frames_ok: list[np.ndarray] = []
-    current: dict[str, tuple[float, float, float]] = {}
-    current_t = 0
-
-    def close() -> None:
-        pos = np.zeros((len(OPENNI_JOINTS), 3))
-        ok = np.zeros(len(OPENNI_JOINTS), dtype=bool)
-        for name, xyz in current.items():
-            pos[index[name]] = xyz
-            ok[index[name]] = True
-        frames_t.append(current_t)
-        frames_pos.append(pos)
-        frames_ok.append(ok)
-
-    for stamp, _, joint, xyz in samples:
-        if joint in current:
-            close()
-            current = {}
-        if not current:
-            current_t = stamp
-        current[joint] = xyz
-    if current:
-        close()
-    t_ns = np.array(frames_t, dtype=np.int64)
-    pos = np.array(frames_pos)
-    ok = np.array(frames_ok) & np.all(np.isfinite(pos), axis=-1)
-    order = np.argsort(t_ns, kind="stable")
-    t_ns, pos, ok = t_ns[order], pos[order], ok[order]
-    keep = np.concatenate([[True], np.diff(t_ns) > 0])
-    dropped = int((~keep).sum())
-    t_ns, pos, ok = t_ns[keep], pos[keep], ok[keep]
-    if mirror:
-        swap = [index[mirror_name(n)] for n in OPENNI_JOINTS]
-        pos = pos[:, swap] * np.array([1.0, -1.0, 1.0])
-        ok = ok[:, swap]
-    times = (t_ns - t_ns[0]) * 1e-9
-    motion = Motion(OPENNI_JOINTS, pos, times, ok, source=str(p))  # fills invalid entries
-    body = [index[n] for n in ("left_hip", "right_hip", "left_shoulder", "right_shoulder")]
-    tracked = np.flatnonzero(motion.valid[:, body].all(axis=1))
-    positions = motion.positions
-    if tracked.size:
-        positions = face_forward(positions, OPENNI_JOINTS, int(tracked[0]))
-    meta = {
-        "user": user,
-        "mirror": mirror,
-        "frames": len(times),
-        "dropped_duplicate_times": dropped,
-        "start_time_ns": int(t_ns[0]),
-    }
-    return Motion(OPENNI_JOINTS, positions, times, motion.valid, source=str(p), meta=meta)
 
 
 def write_tf_bag(
@@ -199,7 +129,7 @@ def write_tf_bag(
     motion: Motion,
     *,
     user: int | None = 1,
-    parent: str = "openni_depth_frame",
+    parent: str = OPENNI_PARENT,
     camera_distance: float = 2.5,
     camera_height: float = 1.0,
     one_message_per_joint: bool = True,
