@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao
+from naoteleop import balance, ik, kinematics, nao, safety
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
@@ -154,10 +154,8 @@ class Controller:
         self.config = config
         self.has_imu = has_imu
         self.gain, self.damping = config.gains
-        self.lower = np.array([nao.JOINTS[n].lower for n in JOINT_NAMES])
-        self.upper = np.array([nao.JOINTS[n].upper for n in JOINT_NAMES])
-        self.max_step = np.array([nao.JOINTS[n].velocity for n in JOINT_NAMES]) * config.velocity_fraction
-        self.max_step *= config.dt
+        self.safety = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
+        self.lower, self.upper = self.safety.lower, self.safety.upper
         self.index = {n: i for i, n in enumerate(JOINT_NAMES)}
         self.slices = {
             c: np.array([self.index[n] for n in nao.joint_names(c)]) for c in (*ARM_CHAINS, *LEG_CHAINS)
@@ -175,7 +173,6 @@ class Controller:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
-        self.interventions = 0  # joint samples the safety layer had to change (NaN, limit, speed)
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
@@ -359,12 +356,12 @@ class Controller:
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
-        q = np.where(np.isfinite(desired), desired, self.q)
-        q = self.q + np.clip(q - self.q, -self.max_step, self.max_step)
-        q = np.clip(q, self.lower, self.upper)
-        q[self.index["RHipYawPitch"]] = q[self.index["LHipYawPitch"]]
-        self.interventions += int(np.sum(np.abs(q - desired) > 1e-12) + np.sum(~np.isfinite(desired)))
-        return np.asarray(q)
+        return self.safety.clip(desired, self.q)
+
+    @property
+    def interventions(self) -> int:
+        """Joint samples the safety layer had to change (NaN, limit, speed)."""
+        return self.safety.interventions
 
     def ready_posture(self, frame: TargetFrame) -> FloatArray:
         """(J,) the posture to take before tracking starts: the arms solved for ``frame``'s
@@ -424,8 +421,7 @@ class RunOptions:
 
 
 NAN3 = np.full(3, np.nan)
-MEASURED_LIMIT_TOLERANCE_RAD = 0.02
-"""A measured angle counts as a limit violation beyond this (MuJoCo's limits are soft)."""
+MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 
 
 def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
@@ -582,20 +578,9 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
 
 
 def violations(log: RunLog, dt: float) -> dict[str, int]:
-    """Counts of commanded samples outside the joint limits (plus measured ones beyond
-    :data:`MEASURED_LIMIT_TOLERANCE_RAD`) and of command steps faster than the velocity limits."""
-    lower = np.array([nao.JOINTS[n].lower for n in log.joint_names])
-    upper = np.array([nao.JOINTS[n].upper for n in log.joint_names])
-    speed = np.array([nao.JOINTS[n].velocity for n in log.joint_names])
-    cmd, meas = log.commanded, log.measured
-    if len(cmd) == 0:
-        return {"limit_violations": 0, "velocity_violations": 0}
-    tol = MEASURED_LIMIT_TOLERANCE_RAD
-    limit = int(np.sum((cmd < lower) | (cmd > upper) | ~np.isfinite(cmd)))
-    limit += int(np.sum((meas < lower - tol) | (meas > upper + tol)))
-    steps = np.abs(np.diff(cmd, axis=0))
-    velocity = int(np.sum(steps > speed * dt * (1 + 1e-9)))
-    return {"limit_violations": limit, "velocity_violations": velocity}
+    """:func:`naoteleop.safety.count_violations` of a log, as metrics."""
+    counts = safety.count_violations(log.joint_names, log.commanded, log.measured, dt)
+    return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
 
 
 def _get_ready(

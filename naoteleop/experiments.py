@@ -10,8 +10,8 @@
   lift the swing sole 4.5 cm; hold 2.5 s on one foot; request double support (the foot is put
   down, then the CoM goes back to the middle); stand 1 s.
 
-The start posture, :data:`START_POSTURE`, is NAO's StandInit with the ankles set so that the soles
-are flat under an upright torso (StandInit itself leans the torso 0.1 rad forward).
+The start posture, :data:`START_POSTURE`, is :data:`naoteleop.nao.STAND_INIT` (NAO's StandInit
+with the ankles set so that the soles are flat under an upright torso).
 
 Metrics (metrics.json):
     name, backend, solver, gain, damping, duration_s;
@@ -26,9 +26,10 @@ Metrics (metrics.json):
     single_support_s: time the balancer spent in single support;
     swing_above_3cm_s: time the swing sole's lowest corner was 3 cm or more above the floor;
     max_foot_clearance_m: the largest height of the swing sole's lowest corner over the floor;
-    limit_violations: commanded samples outside the joint limits plus measured samples more than
-        ``MEASURED_LIMIT_TOLERANCE_RAD`` outside (MuJoCo's limits are soft);
-    rate_violations: commanded joint steps larger than ``velocity * dt``;
+    limit_violations: balancer commands outside the joint limits plus measured samples more than
+        :data:`naoteleop.safety.MEASURED_LIMIT_TOLERANCE_RAD` outside (MuJoCo's limits are soft);
+    rate_violations: balancer commands further than ``velocity * dt`` from the previous command
+        (both counted by :class:`naoteleop.safety.SafetyLayer` before it makes the command safe);
     phases: the sequence of balancer phases visited; wall_s, real_time_factor.
 """
 
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, nao
+from naoteleop import balance, geometry, nao, rotations, safety
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.robots.base import Robot, make_robot
@@ -50,7 +51,7 @@ from naoteleop.robots.base import Robot, make_robot
 EXPERIMENTS: tuple[str, ...] = ("stand", "left-leg-raise", "right-leg-raise")
 EXPERIMENT_BACKENDS: tuple[str, ...] = ("kinematic", "mujoco")
 DT_S = 0.01
-MEASURED_LIMIT_TOLERANCE_RAD = 1e-3
+MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 LIFT_HEIGHT_M = 0.045
 HOLD_S = 2.5
 STAND_S = 10.0
@@ -58,11 +59,8 @@ SWING_SPEED_MPS = 0.08
 
 
 def start_posture() -> dict[str, float]:
-    """StandInit with the ankle pitches chosen so that the soles are flat under an upright torso."""
-    q = dict(nao.STAND_INIT)
-    for side in ("L", "R"):
-        q[f"{side}AnklePitch"] = -(q[f"{side}HipPitch"] + q[f"{side}KneePitch"])
-    return q
+    """A copy of :data:`naoteleop.nao.STAND_INIT` (the soles flat under an upright torso)."""
+    return dict(nao.STAND_INIT)
 
 
 START_POSTURE: dict[str, float] = start_posture()
@@ -108,9 +106,9 @@ def _world_stability(robot: Any, support: str) -> float:
         T = robot.sole_pose(side)
         poly = nao.sole_polygon(side)
         points.append(poly @ T[:2, :2].T + T[:2, 3])
-    polygon = balance.convex_hull(np.vstack(points))
+    polygon = geometry.convex_hull(np.vstack(points))
     com = robot.data.subtree_com[robot.model.body("torso").id][:2]
-    return balance.signed_margin(com, polygon)
+    return geometry.signed_margin(com, polygon)
 
 
 def run_experiment(
@@ -166,9 +164,7 @@ def _run(
     robot: Robot, balancer: balance.Balancer, name: str, backend: str
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     names = nao.BODY_JOINTS
-    lower = np.array([nao.JOINTS[n].lower for n in names])
-    upper = np.array([nao.JOINTS[n].upper for n in names])
-    rate = np.array([nao.JOINTS[n].velocity for n in names]) * DT_S
+    layer = safety.SafetyLayer(names, DT_S, velocity_fraction=1.0)
     physics = backend == "mujoco"
     script = _Script(name)
 
@@ -183,8 +179,7 @@ def _run(
     }
     phases: list[str] = []
     fell = False
-    limit_violations = 0
-    rate_violations = 0
+    measured_violations = 0
     single_ticks = 0
     above_ticks = 0
     margins_single: list[float] = []
@@ -206,21 +201,18 @@ def _run(
         for i, n in enumerate(names):
             if n in out.leg_angles:
                 desired[i] = out.leg_angles[n]
-        # The balancer promises limits and rates itself: count its breaches before the safety
-        # clip below makes the command safe whatever it returned.
+        # The balancer promises finite commands, limits and rates itself: the safety layer counts
+        # its breaches while it makes the command safe whatever it returned.
         if not np.all(np.isfinite(desired)):
             raise InvalidInputError(f"experiment {name}: non-finite command at t={t:.2f} s")
-        limit_violations += int(np.sum((desired < lower) | (desired > upper)))
-        rate_violations += int(np.sum(np.abs(desired - command) > rate + 1e-12))
-        command = np.clip(command + np.clip(desired - command, -rate, rate), lower, upper)
+        command = layer.clip(desired, command)
         robot.command(dict(zip(names, command.tolist(), strict=True)))
         robot.advance(DT_S)
         t += DT_S
         state = robot.read()
 
         measured = np.array([state.angles[n] for n in names])
-        tol = MEASURED_LIMIT_TOLERANCE_RAD
-        limit_violations += int(np.sum((measured < lower - tol) | (measured > upper + tol)))
+        measured_violations += safety.measured_outside(measured, layer.lower, layer.upper)
         fell = fell or state.fell
         if physics:
             margin = _world_stability(robot, support)
@@ -260,8 +252,8 @@ def _run(
         "single_support_s": round(single_ticks * DT_S, 6),
         "swing_above_3cm_s": round(above_ticks * DT_S, 6),
         "max_foot_clearance_m": float(max_clearance),
-        "limit_violations": int(limit_violations),
-        "rate_violations": int(rate_violations),
+        "limit_violations": layer.limit_breaches + measured_violations,
+        "rate_violations": layer.rate_breaches,
         "phases": phases,
         "wall_s": wall,
         "real_time_factor": t / wall if wall > 0 else None,
@@ -271,5 +263,5 @@ def _run(
 
 
 def _torso_z_axis(state: Any) -> FloatArray:
-    R = balance.rotation_from_tilt(state.torso_angle_x, state.torso_angle_y)
+    R = rotations.rotation_from_tilt(state.torso_angle_x, state.torso_angle_y)
     return np.asarray(R[:, 2])

@@ -27,7 +27,9 @@ Where this deviates from the seed thesis (tables 3.2-3.5):
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +56,12 @@ FOOT_HEIGHT = 0.04511
 
 CHAINS: tuple[str, ...] = ("LArm", "RArm", "LLeg", "RLeg")
 ALL_CHAINS: tuple[str, ...] = ("Head", *CHAINS)
+
+Support = Literal["double", "left", "right"]
+"""Which feet carry the robot: both, the left one (the right foot lifted) or the right one."""
+SUPPORTS: tuple[Support, ...] = ("double", "left", "right")
+Side = Literal["left", "right"]
+SIDES: tuple[Side, ...] = ("left", "right")
 
 
 @dataclass(frozen=True)
@@ -257,17 +265,34 @@ def joint_names(chain_name: str) -> tuple[str, ...]:
     return chain(chain_name).joints
 
 
+class Limits(NamedTuple):
+    """Limits of some joints, each (n,) in the order the joints were named."""
+
+    lower: FloatArray  # [rad]
+    upper: FloatArray  # [rad]
+    velocity: FloatArray  # [rad/s]
+
+
+def limits_of(names: Iterable[str]) -> Limits:
+    """(lower, upper, velocity) limits of the joints ``names`` (new arrays); raises
+    :class:`UnknownNameError` for a name that is not a joint."""
+    rows = [joint(n) for n in names]
+    return Limits(
+        np.array([j.lower for j in rows], dtype=float),
+        np.array([j.upper for j in rows], dtype=float),
+        np.array([j.velocity for j in rows], dtype=float),
+    )
+
+
 def limits(chain_name: str) -> tuple[FloatArray, FloatArray]:
     """(lower, upper) position limits of a chain's joints [rad], each of shape (n,)."""
-    names = joint_names(chain_name)
-    lower = np.array([JOINTS[n].lower for n in names])
-    upper = np.array([JOINTS[n].upper for n in names])
+    lower, upper, _ = limits_of(joint_names(chain_name))
     return lower, upper
 
 
 def velocity_limits(chain_name: str) -> FloatArray:
     """(n,) maximum joint speeds of a chain [rad/s]."""
-    return np.array([JOINTS[n].velocity for n in joint_names(chain_name)])
+    return limits_of(joint_names(chain_name)).velocity
 
 
 def joint(name: str) -> Joint:

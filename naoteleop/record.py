@@ -63,7 +63,7 @@ from naoteleop.errors import (
     NaoTeleopError,
     UnknownNameError,
 )
-from naoteleop.nao import FloatArray
+from naoteleop.nao import SUPPORTS, FloatArray
 from naoteleop.skeleton import OPENNI_JOINTS
 
 if TYPE_CHECKING:
@@ -80,7 +80,7 @@ TARGET_TOPICS: dict[str, str] = {
 TARGET_FRAME = "torso"
 SUPPORT_STATE_TOPIC = "/nao_support_state"
 SUPPORT_POLYGON_TOPIC = "/nao_support_polygon"
-SUPPORT_STATES = ("double", "left", "right")
+SUPPORT_STATES = SUPPORTS
 SUPPORT_FRAMES = {"double": "l_sole", "left": "l_sole", "right": "r_sole"}
 JOINT_TOPICS: dict[str, str] = {"commands": "/joint_commands", "states": "/joint_states"}
 META_TOPIC = "/naoteleop/recording"

@@ -46,7 +46,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -55,8 +55,8 @@ from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.filters import Flag, JointGuard, OneEuroFilter
 from naoteleop.skeleton import OPENNI_JOINTS, FloatArray, Motion, SkeletonFrame, mirror_name
 
-Support = Literal["double", "left", "right"]
-SUPPORTS: tuple[str, ...] = ("double", "left", "right")
+Support = nao.Support
+SUPPORTS = nao.SUPPORTS
 
 CHAINS: tuple[str, ...] = nao.CHAINS
 HUMAN_CHAINS: dict[str, tuple[str, str, str]] = {

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from naoteleop import balance, kinematics, nao
+from naoteleop import balance, kinematics, nao, rotations
+from naoteleop.balance import _body
+from naoteleop.balance.balancer import _flat_ankle
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.experiments import START_POSTURE
 
@@ -195,7 +197,7 @@ def test_flat_ankle_cancels_the_leg_orientation() -> None:
             q = rng.uniform(lower, upper)
             q[0] = rng.uniform(-0.3, 0.3)
             goal = balance.rotation_from_tilt(*rng.uniform(-0.15, 0.15, 2)).T
-            pitch, roll = balance._flat_ankle(side, q, goal)
+            pitch, roll = _flat_ankle(side, q, goal)
             if min(pitch - lower[4], upper[4] - pitch, roll - lower[5], upper[5] - roll) < 1e-9:
                 continue  # clipped at a limit: the sole cannot be flat
             q[4], q[5] = pitch, roll
@@ -219,42 +221,38 @@ def test_body_fk_matches_per_chain_fk_and_com() -> None:
         if rng.random() < 0.3:  # missing joints count as 0
             for name in rng.choice(sorted(angles), size=5, replace=False):
                 del angles[name]
-        effectors, com = balance._body_fk(angles)
+        effectors, com = _body.body_fk(angles)
         for i, chain in enumerate(nao.ALL_CHAINS):
             q = [angles.get(n, 0.0) for n in nao.joint_names(chain)]
             np.testing.assert_allclose(effectors[i], kinematics.fk_matrix(chain, q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(com, kinematics.com(angles), rtol=0, atol=1e-12)
         legs = {side: rng.uniform(*nao.limits(balance.LEG_OF_SIDE[side])) for side in ("left", "right")}
-        _, com_legs = balance._body_fk(angles, legs)
+        _, com_legs = _body.body_fk(angles, legs)
         merged = {**angles, **{n: float(v) for side in legs for n, v in zip(
             nao.joint_names(balance.LEG_OF_SIDE[side]), legs[side], strict=True)}}  # fmt: skip
         np.testing.assert_allclose(com_legs, kinematics.com(merged), rtol=0, atol=1e-12)
     with pytest.raises(UnknownNameError):
-        balance._body_fk({"LKnee": 0.1})
+        _body.body_fk({"LKnee": 0.1})
     with pytest.raises(InvalidInputError, match="LArm"):
-        balance._body_fk({"LElbowRoll": float("nan")})
+        _body.body_fk({"LElbowRoll": float("nan")})
 
 
-def test_float_geometry_matches_array_functions() -> None:
+def test_tilt_rotations_against_scipy() -> None:
+    """AngleX/AngleY are the X and Y angles of an intrinsic Z-Y-X rotation (yaw, pitch, roll)."""
+    from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(12)
-    for _ in range(40):
-        pts = rng.normal(scale=0.05, size=(int(rng.integers(3, 12)), 2))
-        hull = balance._hull_floats([tuple(p) for p in pts.tolist()])
-        np.testing.assert_array_equal(np.array(hull).reshape(-1, 2), balance.convex_hull(pts))
-        if len(hull) < 3:
-            continue
-        poly = np.array(hull)
-        np.testing.assert_allclose(balance._centroid_floats(hull), balance.polygon_centroid(poly), atol=1e-15)
-        for p in rng.normal(scale=0.08, size=(10, 2)):
-            margin = balance._margin_floats(float(p[0]), float(p[1]), hull)
-            assert margin == pytest.approx(balance.signed_margin(p, poly), abs=1e-15)
     for _ in range(20):
-        ax, ay = rng.uniform(-0.5, 0.5, 2)
-        np.testing.assert_allclose(balance._tilt_rows(ax, ay), balance.rotation_from_tilt(ax, ay), atol=1e-15)
-        T = kinematics.fk_matrix("LLeg", rng.uniform(*nao.limits("LLeg")))
-        np.testing.assert_allclose(
-            balance._flat_ground_rows(T.tolist()), balance.ground_rotation(T, None, None), atol=1e-14
-        )
+        yaw, ay, ax = rng.uniform(-0.5, 0.5, 3)
+        R = Rotation.from_euler("ZYX", [yaw, ay, ax]).as_matrix()
+        np.testing.assert_allclose(rotations.tilt_from_rotation(R), (ax, ay), rtol=0, atol=1e-12)
+        no_yaw = Rotation.from_euler("ZYX", [0.0, ay, ax]).as_matrix()
+        np.testing.assert_allclose(rotations.rotation_from_tilt(ax, ay), no_yaw, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rotations.heading_free(R), no_yaw, rtol=0, atol=1e-12)
+        T = np.eye(4)
+        T[:3, :3] = R.T  # a sole's orientation in the torso frame, the torso being R in the world
+        rows = rotations.heading_free_rows_of_transpose(T.tolist())
+        np.testing.assert_allclose(np.array(rows), no_yaw, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("tilt", [None, (0.004, -0.003)])

@@ -293,7 +293,7 @@ def build_model(**options: float) -> Any:
 def tilt_angles(R_world_torso: FloatArray) -> tuple[float, float]:
     """(AngleX roll, AngleY pitch) [rad] of a torso orientation, ALMemory's convention:
     ``R = Rz(yaw) Ry(AngleY) Rx(AngleX)``; AngleY > 0 leans forward."""
-    from naoteleop.balance import tilt_from_rotation
+    from naoteleop.rotations import tilt_from_rotation
 
     return tilt_from_rotation(R_world_torso)
 
