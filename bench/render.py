@@ -56,8 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         old = document.read_text()
         new, missing = render(old)
         for name in missing:
-            where = document.relative_to(ROOT)
-            print(f"{where}: no bench/results/{name}.md (run its bench script with --write)")
+            print(
+                f"{document.relative_to(ROOT)}: no bench/results/{name}.md"
+                " (run its bench script with --write)"
+            )
             status = 1
         if new != old:
             if args.check:

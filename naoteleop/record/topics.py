@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from naoteleop.errors import DependencyMissingError
+from naoteleop.nao import SUPPORTS
 from naoteleop.sources.openni_tf import OPENNI_PARENT
 
 SKELETON_TOPIC = "/tf"
@@ -19,7 +20,7 @@ TARGET_TOPICS: dict[str, str] = {
 TARGET_FRAME = "torso"
 SUPPORT_STATE_TOPIC = "/nao_support_state"
 SUPPORT_POLYGON_TOPIC = "/nao_support_polygon"
-SUPPORT_STATES = ("double", "left", "right")
+SUPPORT_STATES = SUPPORTS
 SUPPORT_FRAMES = {"double": "l_sole", "left": "l_sole", "right": "r_sole"}
 JOINT_TOPICS: dict[str, str] = {"commands": "/joint_commands", "states": "/joint_states"}
 META_TOPIC = "/naoteleop/recording"
