@@ -156,7 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
         "joint, at the clip's frame times): a ROS 1 bag if OUT ends in .bag, else a ROS 2 MCAP bag.",
     )
     p_export.add_argument("source", metavar="SOURCE", help="a BVH file, a bag or synthetic:NAME")
-    p_export.add_argument("out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a folder (ROS 2)")
+    p_export.add_argument(
+        "bag_out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a new folder (ROS 2 MCAP)"
+    )
     p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
     p_export.add_argument(
         "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
@@ -400,19 +402,14 @@ def _run_export_tf(args: argparse.Namespace) -> int:
     from naoteleop import sources
     from naoteleop.sources.bag import write_tf_bag
 
+    out = Path(args.bag_out)
+    if out.exists():
+        raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
     motion = sources.open_source(args.source)
-    if args.out.exists():
-        raise InvalidInputError(f"{args.out} exists: choose a new name (nothing written)")
-    if args.out.parent != Path(""):
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_tf_bag(
-        args.out,
-        motion,
-        user=args.user,
-        camera_distance=args.camera_distance,
-        camera_height=args.camera_height,
-    )
-    print(f"{args.out}: {len(motion)} frames, {motion.duration:.2f} s, user {args.user}, openni_depth_frame")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    distance, height = args.camera_distance, args.camera_height
+    write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)
+    print(f"{out}: {len(motion)} frames, {motion.duration:.2f} s, user {args.user}, openni_depth_frame")
     return 0
 
 
@@ -457,6 +454,8 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("bag", "reading a ROS bag"))
     if getattr(args, "record", None) is not None:
         needs.append(("bag", "--record"))
+    if args.command == "export-tf":
+        needs.append(("bag", "writing a ROS bag"))
     return needs
 
 
