@@ -21,7 +21,8 @@ EXPERIMENTS_HELP = (
     "run through the whole pipeline: right-arm-raise, left-arm-raise, both-arms, ..."
 )
 DEMO_MOTIONS: tuple[str, ...] = ("right-arm-raise", "both-arms", "left-leg-raise")
-DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq")
+SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb")  # naoteleop.controller.SOLVERS (not imported here)
+DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq", "wb")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
 
@@ -34,7 +35,13 @@ def _add_common_run_options(
         choices=backends,
         help="robot to drive (default: kinematic)",
     )
-    p.add_argument("--solver", default="dq", choices=("dq", "matrix"), help="IK method (default: dq)")
+    p.add_argument(
+        "--solver",
+        default="dq",
+        choices=SOLVERS,
+        help="the seed's per-limb IK dq or matrix (with the static balance), or the whole-body QP wb "
+        "(default: dq)",
+    )
     p.add_argument(
         "--gain",
         type=float,
@@ -101,8 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_demo = sub.add_parser(
         "demo",
-        help="the embedded default: the seed's three experiments with both solvers and gain sets",
-        description="Run right-arm-raise, both-arms and left-leg-raise with the matrix and dq solvers "
+        help="the embedded default: the seed's three experiments with the three solvers and two gain sets",
+        description="Run right-arm-raise, both-arms and left-leg-raise with the matrix, dq and wb solvers "
         "at the seed and low gain sets on the MuJoCo NAO; write one report per run and a summary.",
     )
     p_demo.add_argument("--out", type=Path, default=Path("out/demo"), metavar="DIR", help="default: out/demo")

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao
+from naoteleop import balance, ik, kinematics, nao, wholebody
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
@@ -52,19 +52,30 @@ ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
+SOLVERS: tuple[str, ...] = (*ik.SOLVERS, "wb")
+"""The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
+legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
+
 PRESETS: dict[str, dict[str, tuple[float, float]]] = {
-    # name: {solver: (gain K [1/s], damping k [m])}
-    "seed": {"dq": (10.0, 0.01), "matrix": (10.0, 0.0)},
-    "low": {"dq": (3.0, 0.01), "matrix": (3.0, 0.0)},
+    # name: {solver: (gain K [1/s], damping k [m])}; wb's damping is its QP's own (not k)
+    "seed": {"dq": (10.0, 0.01), "matrix": (10.0, 0.0), "wb": (10.0, 0.0)},
+    "low": {"dq": (3.0, 0.01), "matrix": (3.0, 0.0), "wb": (3.0, 0.0)},
 }
 """The seed's gain sets, K = 10 /s and a low-gain K = 3 /s (see the module docstring on k)."""
+
+
+def check_solver(solver: str) -> None:
+    """Raise :class:`UnknownNameError` unless ``solver`` is one of :data:`SOLVERS`."""
+    if solver not in SOLVERS:
+        raise UnknownNameError("solver", solver, SOLVERS)
+
 
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
 
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
-    ik.check_solver(solver)
+    check_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
     return PRESETS[name][solver]
@@ -75,14 +86,14 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"`` or ``"matrix"``.
+        solver: ``"dq"``, ``"matrix"`` or ``"wb"`` (see :data:`SOLVERS`).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
         rate_hz: control rate [Hz].
         feed_forward: feed the targets' velocity forward (eq. 2.33's term the seed set to zero).
         balance: run the static balance on the legs (else the legs follow their targets by IK,
-            HipYawPitch held).
+            HipYawPitch held). The ``wb`` solver always keeps its CoM constraint.
         velocity_fraction: commands move each joint at most this fraction of its speed limit.
         loss_timeout_s: hold the posture this long without a valid frame, then ease to safety.
         ease_speed_rad_s: joint speed used when easing to the safe posture [rad/s].
@@ -102,7 +113,7 @@ class ControllerConfig:
     mirror: bool = False
 
     def __post_init__(self) -> None:
-        ik.check_solver(self.solver)
+        check_solver(self.solver)
         preset(self.preset, self.solver)
         for name in ("rate_hz", "velocity_fraction", "loss_timeout_s", "ease_speed_rad_s"):
             value = getattr(self, name)
@@ -168,8 +179,18 @@ class Controller:
         self.q = np.clip(start, self.lower, self.upper)
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
+        self.wholebody: wholebody.WholeBody | None = None
+        if config.solver == "wb":
+            self.wholebody = wholebody.WholeBody(
+                self.q,
+                wholebody.WholeBodyConfig(
+                    dt=config.dt, velocity_fraction=config.velocity_fraction, hand_gain=self.gain
+                ),
+            )
         self.balancer = (
-            balance.Balancer(config.solver, config.dt, gain=None, damping=None) if config.balance else None
+            balance.Balancer(config.solver, config.dt, gain=None, damping=None)
+            if config.balance and self.wholebody is None
+            else None
         )
         if self.balancer is not None:
             self.balancer.reset(self._angles(self.q))
@@ -247,7 +268,10 @@ class Controller:
             )
         elif previous is None and len(fresh) < len(nao.CHAINS) and not any(c in fresh for c in ARM_CHAINS):
             return  # nothing to move yet: wait for the arms
-        frame = self.reachable(frame)
+        if self.wholebody is None:
+            frame = self.reachable(frame)
+        else:  # the QP finds the closest feasible motion itself
+            self.raw_points = dict(frame.points)
         if previous is not None and 0.0 < frame.time - previous.time < 0.25:
             dt_frame = frame.time - previous.time
             self.frame_period = dt_frame
@@ -279,6 +303,10 @@ class Controller:
                 if self.frame is None
                 else {**{c: self.frame.points[c] for c in ARM_CHAINS}, **self.leg_targets(self.frame)}
             )
+            if self.wholebody is not None:
+                info = TickInfo(mode=mode, targets=targets, support="double")
+                self._whole_body(info, "double", None, None, None, posture=desired)
+                return self.q.copy(), info
         else:
             frame = self.frame
             mode = "track" if lost_for <= 1.5 * self.frame_period + cfg.dt else "hold"
@@ -286,17 +314,29 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                hand_velocities[chain] = v
+                if self.wholebody is not None:
+                    continue
                 desired[idx] = ik.step(
                     chain, self.q[idx], goal, cfg.solver, gain=self.gain, damping=self.damping,
                     dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
                 )  # fmt: skip
             requested = frame.support
             swing_offset = self._swing_offset(frame)
+            if self.wholebody is not None:
+                info = TickInfo(mode=mode, targets=targets, support="double")
+                self._whole_body(
+                    info, requested, swing_offset,
+                    {c: targets[c] for c in ARM_CHAINS},
+                    hand_velocities if cfg.feed_forward else None,
+                )  # fmt: skip
+                return self.q.copy(), info
             if self.balancer is None:
                 hip = float(self.q[self.index["LHipYawPitch"]])
                 for chain in LEG_CHAINS:
@@ -309,6 +349,30 @@ class Controller:
         self._balance(desired, info, state, measured, requested, swing_offset)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
+
+    def _whole_body(
+        self,
+        info: TickInfo,
+        requested: str,
+        swing_offset: FloatArray | None,
+        hand_targets: Mapping[str, FloatArray] | None,
+        hand_velocities: Mapping[str, FloatArray] | None,
+        posture: FloatArray | None = None,
+    ) -> None:
+        """The ``wb`` solver for all joints: one QP step, then the safety layer; its support, CoM,
+        polygon and sole targets go into ``info``. ``posture`` (24,) = this tick's joint goal
+        (easing, getting ready) instead of the hands' targets."""
+        assert self.wholebody is not None
+        out = self.wholebody.step(
+            self.q, hand_targets, hand_velocities, requested, swing_offset,
+            posture_weight=None if posture is None else 1.0, posture=posture,
+        )  # fmt: skip
+        info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
+        info.com_margin_m = out.com_margin_m
+        if info.targets:
+            for side, chain in (("left", "LLeg"), ("right", "RLeg")):
+                info.targets[chain] = out.sole_targets[side]
+        self.q = self.safe_command(out.q)
 
     def _balance(
         self,
@@ -372,7 +436,8 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.config.solver).q
+            method = "dq" if self.config.solver == "wb" else self.config.solver
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=method).q
             self.reach_q[chain] = q[idx].copy()
         return q
 
@@ -380,6 +445,9 @@ class Controller:
         """One tick toward ``goal`` (J,) at the easing speed, the balance holding double support."""
         desired = self.eased_toward(goal)
         info = TickInfo(mode="ready", targets={}, support="double")
+        if self.wholebody is not None:
+            self._whole_body(info, "double", None, None, None, posture=desired)
+            return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
@@ -390,7 +458,13 @@ class Controller:
         return np.asarray(self.q + np.clip(goal - self.q, -step, step))
 
     def ease_step(self) -> FloatArray:
-        """One tick toward the safe posture (for stopping)."""
+        """One tick toward the safe posture (for stopping). With ``wb``, the QP first puts a lifted
+        foot down and recentres the CoM; then, standing, the joints ease straight to it."""
+        wb = self.wholebody
+        if wb is not None and (wb.support != "double" or wb.phase != "stand"):
+            info = TickInfo(mode="ease", targets={}, support="double")
+            self._whole_body(info, "double", None, None, None, posture=self.eased_toward(self.safe))
+            return self.q.copy()
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()
 

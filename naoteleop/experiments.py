@@ -129,7 +129,8 @@ def run_experiment(
     Args:
         name: ``"stand"``, ``"left-leg-raise"`` or ``"right-leg-raise"``.
         backend: ``"kinematic"`` or ``"mujoco"``.
-        solver: IK method, ``"dq"`` or ``"matrix"``.
+        solver: ``"dq"`` or ``"matrix"`` (the static balance's leg IK) or ``"wb"`` (the
+            whole-body QP, :class:`naoteleop.wholebody.WholeBodyBalancer`).
         out_dir: folder for metrics.json and timeseries.npz (created).
         gain, damping: IK gain K [1/s] and damping k [m]; ``None`` = the defaults.
         robot_options: extra keyword options of the backend (e.g. ``frames_dir`` for MuJoCo).
@@ -138,9 +139,15 @@ def run_experiment(
         raise UnknownNameError("experiment", name, EXPERIMENTS)
     if backend not in EXPERIMENT_BACKENDS:
         raise UnknownNameError("experiment backend", backend, EXPERIMENT_BACKENDS)
-    balancer = balance.Balancer(
-        solver=solver, dt=DT_S, gain=gain, damping=damping, swing_speed_mps=SWING_SPEED_MPS
-    )
+    balancer: Any
+    if solver == "wb":  # the whole-body QP behind the balancer's API
+        from naoteleop.wholebody import WholeBodyBalancer
+
+        balancer = WholeBodyBalancer(DT_S, gain=gain, swing_speed_mps=SWING_SPEED_MPS)
+    else:
+        balancer = balance.Balancer(
+            solver=solver, dt=DT_S, gain=gain, damping=damping, swing_speed_mps=SWING_SPEED_MPS
+        )
     options = dict(robot_options or {})
     robot = make_robot(backend, initial=START_POSTURE, **options)
     try:
@@ -162,9 +169,7 @@ def run_experiment(
     return metrics
 
 
-def _run(
-    robot: Robot, balancer: balance.Balancer, name: str, backend: str
-) -> tuple[dict[str, Any], dict[str, Any]]:
+def _run(robot: Robot, balancer: Any, name: str, backend: str) -> tuple[dict[str, Any], dict[str, Any]]:
     names = nao.BODY_JOINTS
     lower = np.array([nao.JOINTS[n].lower for n in names])
     upper = np.array([nao.JOINTS[n].upper for n in names])

@@ -134,12 +134,12 @@ def test_long_real_clip_of_an_unseen_rig_runs_without_violation(tmp_path: Path) 
 
 @pytest.mark.slow
 def test_demo_meets_its_figures(tmp_path: Path) -> None:
-    """`naoteleop demo` (what `make demo` runs): the seed's three motions, matrix and dq, two gain
+    """`naoteleop demo` (what `make demo` runs): the seed's three motions, matrix, dq and wb, two gain
     sets, on the MuJoCo NAO; dq arm runs within the seed's 3 cm (max) and 1 cm (RMS) on every chain."""
     assert cli.main(["demo", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     runs = {run["name"]: run["metrics"] for run in summary["runs"]}
-    assert len(runs) == 12
+    assert len(runs) == 3 * len(cli.DEMO_SOLVERS) * 2
     for name, metrics in runs.items():
         assert (tmp_path / name / "index.html").exists()
         assert metrics["fell"] is False, name
