@@ -320,10 +320,8 @@ class Controller:
         CoM, polygon and sole targets into ``info``."""
         if self.balancer is None:
             return
-        tilt: tuple[float | None, float | None] = (None, None)
-        if self.has_imu and math.isfinite(state.torso_angle_x) and math.isfinite(state.torso_angle_y):
-            tilt = (state.torso_angle_x, state.torso_angle_y)  # a NaN reading: none this tick
-        out = self.balancer.update(measured, requested, swing_offset, *tilt)
+        tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
+        out = self.balancer.update(measured, requested, swing_offset, *(tilt or (None, None)))
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -452,7 +450,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     try:
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
-        controller = Controller(config, state.angles, has_imu=robot.name != "kinematic")
+        controller = Controller(config, state.angles, has_imu=robot.has_imu)
         state = _get_ready(robot, controller, motion, opts, realtime, state)
         wall0 = time.perf_counter()
         for k in range(n_ticks):
@@ -487,7 +485,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             rows["com"].append(info.com_xy)
             rows["poly"].append(info.polygon)
             rows["margin"].append(info.com_margin_m)
-            rows["tilt"].append(math.degrees(math.hypot(state.torso_angle_x, state.torso_angle_y)))
+            rows["tilt"].append(state.tilt_deg)
             rows["tick"].append(tick_us)
             clearance.append(_foot_clearance(state, measured, info.support))
             tracking = info.mode == "track"

@@ -17,8 +17,10 @@ Metrics (metrics.json):
     name, backend, solver, gain, damping, duration_s;
     fell: torso past 45 degrees or anything but a sole on the floor (MuJoCo; always false on the
         kinematic backend, which cannot fall);
-    max_torso_tilt_deg: largest torso inclination from the vertical;
-    max_tilt_change_deg: largest rotation of the torso's z axis away from its start direction;
+    max_torso_tilt_deg: largest torso inclination from the vertical (None where the backend does
+        not measure it: the kinematic one);
+    max_tilt_change_deg: largest rotation of the torso's z axis away from its start direction
+        (None where not measured);
     min_com_margin_m: smallest signed margin of the CoM projection to the support polygon during
         single support (MuJoCo: the simulator's whole-body CoM and the support sole's contact
         polygon in the world; kinematic: FK with the support sole flat on the floor);
@@ -36,6 +38,7 @@ Metrics (metrics.json):
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -43,10 +46,11 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, geometry, nao, rotations, safety
+from naoteleop import balance, nao, rotations, safety
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
-from naoteleop.robots.base import Robot, make_robot
+from naoteleop.robots import make_robot
+from naoteleop.robots.base import Robot, RobotState
 
 EXPERIMENTS: tuple[str, ...] = ("stand", "left-leg-raise", "right-leg-raise")
 EXPERIMENT_BACKENDS: tuple[str, ...] = ("kinematic", "mujoco")
@@ -96,19 +100,6 @@ class _Script:
                 self.stage, self.stage_t0 = "final", t
             return "double", None, t - self.stage_t0 > 8.0
         return "double", None, t - self.stage_t0 >= 1.0
-
-
-def _world_stability(robot: Any, support: str) -> float:
-    """Margin of MuJoCo's whole-body CoM to the world contact polygon of the supporting soles."""
-    sides = ("left", "right") if support == "double" else (support,)
-    points = []
-    for side in sides:
-        T = robot.sole_pose(side)
-        poly = nao.sole_polygon(side)
-        points.append(poly @ T[:2, :2].T + T[:2, 3])
-    polygon = geometry.convex_hull(np.vstack(points))
-    com = robot.data.subtree_com[robot.model.body("torso").id][:2]
-    return geometry.signed_margin(com, polygon)
 
 
 def run_experiment(
@@ -165,7 +156,7 @@ def _run(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     names = nao.BODY_JOINTS
     layer = safety.SafetyLayer(names, DT_S, velocity_fraction=1.0)
-    physics = backend == "mujoco"
+    physics = robot.has_ground_truth
     script = _Script(name)
 
     state = robot.read()
@@ -191,9 +182,7 @@ def _run(
     finished = False
     while not finished:
         request, offset, finished = script(t, phase)
-        tilt_x = state.torso_angle_x if physics else None
-        tilt_y = state.torso_angle_y if physics else None
-        out = balancer.update(state.angles, request, offset, tilt_x, tilt_y)
+        out = balancer.update(state.angles, request, offset, *(state.tilt or (None, None)))
         phase, support = out.phase, out.support
         if not phases or phases[-1] != phase:
             phases.append(phase)
@@ -215,15 +204,17 @@ def _run(
         measured_violations += safety.measured_outside(measured, layer.lower, layer.upper)
         fell = fell or state.fell
         if physics:
-            margin = _world_stability(robot, support)
+            margin = robot.ground_truth_margin(support)
             heights = {s: float(state.extra[f"{s}_sole_height_m"]) for s in ("left", "right")}
             tilt_deg = float(state.extra["tilt_deg"])
         else:
             margin = balance.stability(state.angles, support).margin_m
             heights = balance.sole_clearances(state.angles, support)
-            tilt_deg = 0.0
-        z = _torso_z_axis(state) if physics else z0
-        change_deg = float(np.rad2deg(np.arccos(np.clip(z @ z0, -1.0, 1.0))))
+            tilt_deg = state.tilt_deg
+        z = _torso_z_axis(state)
+        change_deg = (
+            math.nan if z is None or z0 is None else float(np.rad2deg(np.arccos(np.clip(z @ z0, -1.0, 1.0))))
+        )
         margins_all.append(margin)
         single = support in ("left", "right")
         if single:
@@ -245,8 +236,8 @@ def _run(
     metrics: dict[str, Any] = {
         "fell": bool(fell),
         "duration_s": round(t, 6),
-        "max_torso_tilt_deg": float(max(rows["tilt_deg"])),
-        "max_tilt_change_deg": float(max(rows["tilt_change_deg"])),
+        "max_torso_tilt_deg": _finite_max(rows["tilt_deg"]),
+        "max_tilt_change_deg": _finite_max(rows["tilt_change_deg"]),
         "min_com_margin_m": float(min(margins_single)) if margins_single else None,
         "min_com_margin_all_m": float(min(margins_all)),
         "single_support_s": round(single_ticks * DT_S, 6),
@@ -262,6 +253,16 @@ def _run(
     return metrics, series
 
 
-def _torso_z_axis(state: Any) -> FloatArray:
-    R = rotations.rotation_from_tilt(state.torso_angle_x, state.torso_angle_y)
+def _finite_max(values: list[float]) -> float | None:
+    """The largest finite value, or None where there is none (the quantity was not measured)."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(max(finite)) if finite else None
+
+
+def _torso_z_axis(state: RobotState) -> FloatArray | None:
+    """(3,) the torso's z axis in the world frame (no yaw), or None where it is not measured."""
+    tilt = state.tilt
+    if tilt is None:
+        return None
+    R = rotations.rotation_from_tilt(*tilt)
     return np.asarray(R[:, 2])

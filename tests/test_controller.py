@@ -253,14 +253,14 @@ def test_tick_never_commands_nan_for_a_nan_measurement() -> None:
 
 def test_a_nan_imu_reading_does_not_stop_the_run() -> None:
     class GlitchyImu(RecordingRobot):
+        has_imu = True  # the controller feeds its readings to the balance
+
         def read(self) -> RobotState:
             state = super().read()
-            if len(self.sent) % 50 == 7:
-                return RobotState(state.time_s, state.angles, torso_angle_x=float("nan"))
-            return state
+            angle_x = float("nan") if len(self.sent) % 50 == 7 else 0.0
+            return RobotState(state.time_s, state.angles, torso_angle_x=angle_x, torso_angle_y=0.0)
 
     robot = GlitchyImu()
-    robot.name = "glitchy"  # not "kinematic": the controller uses its IMU readings
     controller.run(sources.synthetic("left-leg-raise"), robot, controller.ControllerConfig())
     assert_commands_safe(robot.sent, 0.01)
 

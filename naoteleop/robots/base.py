@@ -2,19 +2,22 @@
 
 Backends are thin adapters (kinematic, MuJoCo, NAOqi, ...). They do not check commands for
 safety: the controller does (limits, velocity limits, NaN), before anything reaches a backend.
-Kinematics and balance never import a backend.
+Kinematics and balance never import a backend, and this interface knows none of them: the
+registry of backends by name is :mod:`naoteleop.robots` (``make_robot``).
+
+A backend says what it measures through its capabilities (:attr:`Robot.has_imu`,
+:attr:`Robot.has_contacts`, :attr:`Robot.has_ground_truth`); consumers read those, never the
+backend's name.
 """
 
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
-
-from naoteleop.errors import UnknownNameError
-
-BACKENDS: tuple[str, ...] = ("kinematic", "mujoco", "naoqi")
+from typing import Any, ClassVar
 
 
 @dataclass(frozen=True)
@@ -24,9 +27,12 @@ class RobotState:
     Attributes:
         time_s: the backend's clock [s] (simulated time for simulators, monotonic for robots).
         angles: {NAOqi joint name: measured angle [rad]}.
-        torso_angle_x: torso roll relative to gravity [rad] (ALMemory's InertialSensor AngleX).
-        torso_angle_y: torso pitch relative to gravity [rad] (AngleY; positive leans forward).
-        foot_force_n: {"left": total FSR force [N], "right": ...} (0 when the sole is in the air).
+        torso_angle_x: torso roll relative to gravity [rad] (ALMemory's InertialSensor AngleX);
+            ``None`` where the backend does not measure it (:attr:`Robot.has_imu` is False).
+        torso_angle_y: torso pitch relative to gravity [rad] (AngleY; positive leans forward);
+            ``None`` where not measured.
+        foot_force_n: {"left": total FSR force [N], "right": ...} (0 when the sole is in the air;
+            meaningful only where :attr:`Robot.has_contacts`).
         fell: the backend's own verdict (torso past 45 degrees, or a body other than a sole on the
             floor); ``False`` where the backend cannot tell.
         extra: backend-specific readings (e.g. ``"torso_height_m"``), for reports only.
@@ -34,11 +40,26 @@ class RobotState:
 
     time_s: float
     angles: Mapping[str, float]
-    torso_angle_x: float = 0.0
-    torso_angle_y: float = 0.0
+    torso_angle_x: float | None = None
+    torso_angle_y: float | None = None
     foot_force_n: Mapping[str, float] = field(default_factory=lambda: {"left": 0.0, "right": 0.0})
     fell: bool = False
     extra: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def tilt(self) -> tuple[float, float] | None:
+        """(torso_angle_x, torso_angle_y) [rad] where both are measured and finite, else None."""
+        x, y = self.torso_angle_x, self.torso_angle_y
+        if x is None or y is None or not (math.isfinite(x) and math.isfinite(y)):
+            return None
+        return x, y
+
+    @property
+    def tilt_deg(self) -> float:
+        """Torso inclination from the vertical [deg] (the two angles combined); NaN where not
+        measured."""
+        tilt = self.tilt
+        return math.nan if tilt is None else math.degrees(math.hypot(*tilt))
 
 
 class Robot(abc.ABC):
@@ -48,6 +69,19 @@ class Robot(abc.ABC):
     simulated: bool = True
     """True where :meth:`advance` steps a simulation (the controller may run faster than real
     time); False where time is the wall clock."""
+    has_imu: ClassVar[bool] = False
+    """The torso inclination (``RobotState.torso_angle_x/y``) is measured."""
+    has_contacts: ClassVar[bool] = False
+    """The soles' contact forces (``RobotState.foot_force_n``) are measured."""
+    has_ground_truth: ClassVar[bool] = False
+    """A simulator's world state is readable: ``RobotState.extra`` holds ``left_sole_height_m``,
+    ``right_sole_height_m`` and ``tilt_deg``, and :meth:`ground_truth_margin` answers."""
+
+    def ground_truth_margin(self, support: str) -> float:
+        """Signed margin [m] of the true whole-body CoM to the true contact polygon of the
+        supporting soles (``"double"``, ``"left"``, ``"right"``); only where
+        :attr:`has_ground_truth`."""
+        raise NotImplementedError(f"{self.name}: no ground truth (has_ground_truth is False)")
 
     @abc.abstractmethod
     def read(self) -> RobotState:
@@ -82,18 +116,11 @@ class Robot(abc.ABC):
         self.close()
 
 
-def make_robot(backend: str, **options: object) -> Robot:
-    """Build a backend by name (imports it lazily): ``kinematic``, ``mujoco`` or ``naoqi``."""
-    if backend == "kinematic":
-        from naoteleop.robots.kinematic import KinematicRobot
+def __getattr__(name: str) -> Any:
+    """``make_robot`` and ``BACKENDS`` moved to :mod:`naoteleop.robots`; importable from here too
+    (looked up on use, so that this module does not import the registry that imports it)."""
+    if name in ("make_robot", "BACKENDS"):
+        import naoteleop.robots
 
-        return KinematicRobot(**options)  # type: ignore[arg-type]
-    if backend == "mujoco":
-        from naoteleop.robots.mujoco_sim import MujocoRobot
-
-        return MujocoRobot(**options)  # type: ignore[arg-type]
-    if backend == "naoqi":
-        from naoteleop.robots.naoqi import NaoqiRobot
-
-        return NaoqiRobot(**options)  # type: ignore[arg-type]
-    raise UnknownNameError("backend", backend, BACKENDS)
+        return getattr(naoteleop.robots, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -27,14 +27,17 @@ holds world-frame readings for reports: ``torso_height_m``, ``torso_x_m``, ``tor
 ``right_sole_height_m`` (lowest corner of each sole box above the floor) and ``tilt_deg``.
 
 Rendering: offscreen PNG frames need EGL or OSMesa; ``MUJOCO_GL`` is set to ``egl`` when it is
-unset and there is no display. When no GL context can be made, :meth:`MujocoRobot.render_png`
-raises :class:`~naoteleop.errors.BackendError` saying so, and the ``frames_dir`` option warns
-once and goes on without frames.
+unset and there is no display, just before the first use of ``mujoco`` imports it (importing this
+module neither imports ``mujoco`` nor changes the environment). When no GL context can be made,
+:meth:`MujocoRobot.render_png` raises :class:`~naoteleop.errors.BackendError` saying so, and the
+``frames_dir`` option warns once and goes on without frames.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import sys
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,15 +45,23 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import kinematics, nao
+from naoteleop import geometry, kinematics, nao
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.robots.base import Robot, RobotState
 
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
 
-import mujoco
+class _LazyMujoco:
+    """Stands in for the ``mujoco`` module until an attribute is first read; then imports it,
+    having chosen the offscreen GL (``MUJOCO_GL``, read once by ``import mujoco``)."""
+
+    def __getattr__(self, name: str) -> Any:
+        if "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+            os.environ["MUJOCO_GL"] = "egl"
+        return getattr(importlib.import_module("mujoco"), name)
+
+
+mujoco: Any = _LazyMujoco()
 
 FALL_TILT_RAD = np.deg2rad(45.0)
 """Torso inclination beyond which the robot counts as fallen."""
@@ -316,6 +327,9 @@ class MujocoRobot(Robot):
 
     name = "mujoco"
     simulated = True
+    has_imu = True
+    has_contacts = True
+    has_ground_truth = True
 
     def __init__(
         self,
@@ -534,6 +548,19 @@ class MujocoRobot(Robot):
         T[:3, :3] = self.data.site_xmat[site].reshape(3, 3)
         T[:3, 3] = self.data.site_xpos[site]
         return T
+
+    def ground_truth_margin(self, support: str) -> float:
+        """Signed margin [m] of MuJoCo's whole-body CoM to the world contact polygon of the
+        supporting soles (their contact points, :func:`naoteleop.nao.sole_polygon`, projected on
+        the floor)."""
+        sides = ("left", "right") if support == "double" else (support,)
+        points = []
+        for side in sides:
+            T = self.sole_pose(side)
+            points.append(nao.sole_polygon(side) @ T[:2, :2].T + T[:2, 3])
+        polygon = geometry.convex_hull(np.vstack(points))
+        com = self.data.subtree_com[self.model.body("torso").id][:2]
+        return geometry.signed_margin(com, polygon)
 
     def floor_contacts(self) -> list[str]:
         """Names of the bodies whose geoms touch the floor now."""

@@ -199,6 +199,8 @@ class NaoqiRobot(Robot):
 
     name = "naoqi"
     simulated = False
+    has_imu = True
+    has_contacts = True
 
     def __init__(
         self,

@@ -480,9 +480,9 @@ def _device_keys() -> list[str]:
 def _memory_value(core: _Core, key: str) -> Any:
     state = core.state
     if key == INERTIAL_KEYS[0]:
-        return float(state.torso_angle_x)
+        return float(state.torso_angle_x or 0.0)  # a backend without an IMU stands upright
     if key == INERTIAL_KEYS[1]:
-        return float(state.torso_angle_y)
+        return float(state.torso_angle_y or 0.0)
     if key.startswith("Device/SubDeviceList/") and "/FSR/" in key:
         side = "left" if key.startswith("Device/SubDeviceList/LFoot") else "right"
         weight_kg = float(state.foot_force_n.get(side, 0.0)) / GRAVITY
