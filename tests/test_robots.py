@@ -87,7 +87,7 @@ def test_no_import_cycles() -> None:
         stack.append(node)
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt) :] + [nxt]
+                cycle = [*stack[stack.index(nxt) :], nxt]
                 raise AssertionError("import cycle: " + " -> ".join(cycle))
             if nxt not in state:
                 visit(nxt)
@@ -105,7 +105,9 @@ def test_the_cycle_check_finds_a_cycle(tmp_path: Path) -> None:
     fake = tmp_path / "base.py"
     fake.write_text(source)
     assert "naoteleop.robots" in _top_level_imports(fake, "naoteleop.robots.base")
-    assert "naoteleop.robots.base" in _top_level_imports(PACKAGE / "robots" / "__init__.py", "naoteleop.robots")
+    assert "naoteleop.robots.base" in _top_level_imports(
+        PACKAGE / "robots" / "__init__.py", "naoteleop.robots"
+    )
 
 
 def test_importing_mujoco_sim_changes_nothing_until_mujoco_is_used() -> None:
@@ -118,7 +120,9 @@ def test_importing_mujoco_sim_changes_nothing_until_mujoco_is_used() -> None:
         "print('mujoco' in sys.modules, os.environ.get('MUJOCO_GL'))\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.split("\n")[:2] == ["False None", "True egl"]
 
