@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao, wholebody
+from naoteleop import balance, ik, kinematics, nao, safety, wholebody
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
@@ -165,10 +165,8 @@ class Controller:
         self.config = config
         self.has_imu = has_imu
         self.gain, self.damping = config.gains
-        self.lower = np.array([nao.JOINTS[n].lower for n in JOINT_NAMES])
-        self.upper = np.array([nao.JOINTS[n].upper for n in JOINT_NAMES])
-        self.max_step = np.array([nao.JOINTS[n].velocity for n in JOINT_NAMES]) * config.velocity_fraction
-        self.max_step *= config.dt
+        self.safety = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
+        self.lower, self.upper = self.safety.lower, self.safety.upper
         self.index = {n: i for i, n in enumerate(JOINT_NAMES)}
         self.slices = {
             c: np.array([self.index[n] for n in nao.joint_names(c)]) for c in (*ARM_CHAINS, *LEG_CHAINS)
@@ -196,7 +194,6 @@ class Controller:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
-        self.interventions = 0  # joint samples the safety layer had to change (NaN, limit, speed)
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
@@ -387,10 +384,8 @@ class Controller:
         CoM, polygon and sole targets into ``info``."""
         if self.balancer is None:
             return
-        tilt: tuple[float | None, float | None] = (None, None)
-        if self.has_imu and math.isfinite(state.torso_angle_x) and math.isfinite(state.torso_angle_y):
-            tilt = (state.torso_angle_x, state.torso_angle_y)  # a NaN reading: none this tick
-        out = self.balancer.update(measured, requested, swing_offset, *tilt)
+        tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
+        out = self.balancer.update(measured, requested, swing_offset, *(tilt or (None, None)))
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -423,12 +418,12 @@ class Controller:
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
-        q = np.where(np.isfinite(desired), desired, self.q)
-        q = self.q + np.clip(q - self.q, -self.max_step, self.max_step)
-        q = np.clip(q, self.lower, self.upper)
-        q[self.index["RHipYawPitch"]] = q[self.index["LHipYawPitch"]]
-        self.interventions += int(np.sum(np.abs(q - desired) > 1e-12) + np.sum(~np.isfinite(desired)))
-        return np.asarray(q)
+        return self.safety.clip(desired, self.q)
+
+    @property
+    def interventions(self) -> int:
+        """Joint samples the safety layer had to change (NaN, limit, speed)."""
+        return self.safety.interventions
 
     def ready_posture(self, frame: TargetFrame) -> FloatArray:
         """(J,) the posture to take before tracking starts: the arms solved for ``frame``'s
@@ -498,8 +493,7 @@ class RunOptions:
 
 
 NAN3 = np.full(3, np.nan)
-MEASURED_LIMIT_TOLERANCE_RAD = 0.02
-"""A measured angle counts as a limit violation beyond this (MuJoCo's limits are soft)."""
+MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 
 
 def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
@@ -530,7 +524,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     try:
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
-        controller = Controller(config, state.angles, has_imu=robot.name != "kinematic")
+        controller = Controller(config, state.angles, has_imu=robot.has_imu)
         state = _get_ready(robot, controller, motion, opts, realtime, state)
         wall0 = time.perf_counter()
         for k in range(n_ticks):
@@ -565,7 +559,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             rows["com"].append(info.com_xy)
             rows["poly"].append(info.polygon)
             rows["margin"].append(info.com_margin_m)
-            rows["tilt"].append(math.degrees(math.hypot(state.torso_angle_x, state.torso_angle_y)))
+            rows["tilt"].append(state.tilt_deg)
             rows["tick"].append(tick_us)
             clearance.append(_foot_clearance(state, measured, info.support))
             tracking = info.mode == "track"
@@ -656,20 +650,9 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
 
 
 def violations(log: RunLog, dt: float) -> dict[str, int]:
-    """Counts of commanded samples outside the joint limits (plus measured ones beyond
-    :data:`MEASURED_LIMIT_TOLERANCE_RAD`) and of command steps faster than the velocity limits."""
-    lower = np.array([nao.JOINTS[n].lower for n in log.joint_names])
-    upper = np.array([nao.JOINTS[n].upper for n in log.joint_names])
-    speed = np.array([nao.JOINTS[n].velocity for n in log.joint_names])
-    cmd, meas = log.commanded, log.measured
-    if len(cmd) == 0:
-        return {"limit_violations": 0, "velocity_violations": 0}
-    tol = MEASURED_LIMIT_TOLERANCE_RAD
-    limit = int(np.sum((cmd < lower) | (cmd > upper) | ~np.isfinite(cmd)))
-    limit += int(np.sum((meas < lower - tol) | (meas > upper + tol)))
-    steps = np.abs(np.diff(cmd, axis=0))
-    velocity = int(np.sum(steps > speed * dt * (1 + 1e-9)))
-    return {"limit_violations": limit, "velocity_violations": velocity}
+    """:func:`naoteleop.safety.count_violations` of a log, as metrics."""
+    counts = safety.count_violations(log.joint_names, log.commanded, log.measured, dt)
+    return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
 
 
 def _get_ready(

@@ -337,13 +337,13 @@ def polygon_halfplanes(polygon: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def _centroid(polygon: FloatArray) -> FloatArray:
-    from naoteleop.balance import polygon_centroid
+    from naoteleop.geometry import polygon_centroid
 
     return np.asarray(polygon_centroid(polygon))
 
 
 def _hull(points: FloatArray) -> FloatArray:
-    from naoteleop.balance import convex_hull
+    from naoteleop.geometry import convex_hull
 
     return np.asarray(convex_hull(points))
 
@@ -652,7 +652,7 @@ class WholeBody:
         com_next = com_xy + A[9:11] @ x
         margin = float(np.min(normals @ com_next - offsets))
         if margin < 0:
-            from naoteleop.balance import signed_margin
+            from naoteleop.geometry import signed_margin
 
             margin = signed_margin(com_next, polygon)
         R_tw = R_wt.T
