@@ -344,13 +344,29 @@ def _run_demo(args: argparse.Namespace) -> int:
         )  # each run's bag beside its report: open it in Foxglove, or `naoteleop replay` it
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
+    figures = []
     for motion_name, logs in motion_runs.items():  # the seed's comparison figures, per motion
-        report.write_summary([(n, lg.metrics) for n, lg in logs], args.out / motion_name, logs=logs)
+        report.write_summary(
+            [(n, lg.metrics) for n, lg in logs],
+            args.out / motion_name,
+            logs=logs,
+            title=f"{motion_name}: {len(logs)} runs compared",
+        )
+        chain = report.moving_chain(logs[0][1])
+        if chain is not None:
+            figures.append(
+                (
+                    f"{motion_name}/compare_{chain}.png",
+                    f"{motion_name}: {chain} of every run against the reference",
+                )
+            )
     links = [
         (f"{m}: its {len(lg)} runs compared (seed-style figures)", f"{m}/index.html")
         for m, lg in motion_runs.items()
     ]
-    index = report.write_summary(runs, args.out, links=links)
+    index = report.write_summary(
+        runs, args.out, links=links, title="naoteleop demo: the seed's three experiments", figures=figures
+    )
     print()
     print(report.format_table(runs))
     print(f"\n{len(runs)} runs in {time.perf_counter() - started:.0f} s; report: {index}")

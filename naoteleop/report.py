@@ -105,6 +105,7 @@ def compute_metrics(run: RunLog, **extra: Any) -> dict[str, Any]:
         single_support_s: time spent with support != "double" [s]; tick i lasts until tick i+1,
             the last tick lasts the median tick period.
         min_com_margin_m: smallest CoM margin over single-support ticks [m] (None if none).
+        min_com_margin_all_m: smallest CoM margin over all ticks [m] (None if none).
         max_torso_tilt_deg: largest |torso tilt| [deg].
 
     ``extra`` keyword values (``source``, ``solver``, ``gain``, ``fell``, ...) are merged in last
@@ -138,6 +139,9 @@ def compute_metrics(run: RunLog, **extra: Any) -> dict[str, Any]:
     margin = np.asarray(run.com_margin_m, dtype=np.float64)[single]
     margin = margin[np.isfinite(margin)]
     metrics["min_com_margin_m"] = float(np.min(margin)) if len(margin) else None
+    margin_all = np.asarray(run.com_margin_m, dtype=np.float64)
+    margin_all = margin_all[np.isfinite(margin_all)]
+    metrics["min_com_margin_all_m"] = float(np.min(margin_all)) if len(margin_all) else None
     tilt = np.abs(np.asarray(run.torso_tilt_deg, dtype=np.float64))
     tilt = tilt[np.isfinite(tilt)]
     metrics["max_torso_tilt_deg"] = float(np.max(tilt)) if len(tilt) else None
@@ -190,6 +194,34 @@ def _at_least_span(ax: Any, points: FloatArray, span: float) -> None:
     ax.autoscale_view()
 
 
+LINE_STYLES = ("-", "--", "-.", ":")
+"""Runs drawn in one axis cycle through these styles (and widths), so identical curves stay visible."""
+
+MIN_JOINT_SPAN_DEG = 2.0
+"""Joint plots show at least this range [deg]: a joint held still is a flat line, not noise."""
+
+
+def _few_ticks(ax: Any, count: int = 5) -> None:
+    """At most ``count`` labelled ticks per axis, plain numbers (no offset notation): readable."""
+    from matplotlib.ticker import MaxNLocator, ScalarFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MaxNLocator(nbins=count))
+        formatter = ScalarFormatter(useOffset=False)
+        formatter.set_scientific(False)
+        axis.set_major_formatter(formatter)
+
+
+def _legend_outside(ax: Any, **kwargs: Any) -> None:
+    """The legend to the right of the axes, off the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, **kwargs)
+
+
+def _run_style(k: int) -> dict[str, Any]:
+    """Line style of the k-th of several runs drawn in one axis."""
+    return {"ls": LINE_STYLES[k % len(LINE_STYLES)], "lw": 2.2 - 0.4 * (k % len(LINE_STYLES))}
+
+
 def plot_trajectory(run: RunLog, chain: str, path: Path) -> Path:
     """Effector path (reached) against the reference (targets) of one chain in the front (y-z),
     side (x-z) and top (x-y) views of the torso frame, like the seed's figures 4.2/4.5/4.8."""
@@ -208,8 +240,9 @@ def plot_trajectory(run: RunLog, chain: str, path: Path) -> Path:
         ax.set_title(title)
         _at_least_span(ax, np.vstack([got[:, [h, v]], ref[:, [h, v]]]), MIN_VIEW_SPAN_M)
         ax.set_aspect("equal", adjustable="datalim")
+        _few_ticks(ax)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    _legend_outside(axes[2])
     fig.suptitle(f"{chain} effector trajectory, torso frame{_subtitle(run)}")
     return _save(fig, path)
 
@@ -229,7 +262,7 @@ def plot_errors(run: RunLog, path: Path) -> Path:
     shaded = " (shaded: single support)" if any(st != "double" for st in run.support) else ""
     ax.set_title(f"Effector error norm per chain{shaded}{_subtitle(run)}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _legend_outside(ax)
     return _save(fig, path)
 
 
@@ -283,7 +316,9 @@ def plot_balance(run: RunLog, path: Path) -> Path:
     handles = [Patch(color=SUPPORT_COLOURS[s], alpha=0.6, label=f"{s} support") for s in present]
     ax.legend(
         handles=[*ax.get_legend_handles_labels()[0], *handles],
-        loc="best",
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.16),
+        ncols=3,
         fontsize=8,
         title="CoM path (dots), polygons",
         title_fontsize=8,
@@ -293,6 +328,7 @@ def plot_balance(run: RunLog, path: Path) -> Path:
     ax.set_title("CoM ground projection and support polygon")
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
+    _few_ticks(ax)
     ax.grid(True, alpha=0.3)
 
     for t0, t1, state in _support_spans(np.asarray(run.times, dtype=np.float64), support):
@@ -311,7 +347,7 @@ def plot_balance(run: RunLog, path: Path) -> Path:
         for s in ("left", "right")
         if s in support
     ]
-    bx.legend(handles=[*bx.get_legend_handles_labels()[0], *span_handles], loc="best", fontsize=8)
+    _legend_outside(bx, handles=[*bx.get_legend_handles_labels()[0], *span_handles])
     bx.set_xlabel("time [s]")
     bx.set_ylabel("margin [mm] (> 0 inside)")
     bx.set_title("Stability margin of the CoM projection")
@@ -344,13 +380,17 @@ def plot_joints(run: RunLog, path: Path, *, min_range_rad: float = 1e-4) -> Path
         j = shown[k]
         ax.plot(run.times, np.degrees(cmd[:, j]), "--", color="tab:blue", lw=1.1, label="commanded")
         ax.plot(run.times, np.degrees(meas[:, j]), "-", color="tab:red", lw=1.0, label="measured")
+        low, high = ax.get_ylim()
+        if high - low < MIN_JOINT_SPAN_DEG:
+            mid = 0.5 * (low + high)
+            ax.set_ylim(mid - 0.5 * MIN_JOINT_SPAN_DEG, mid + 0.5 * MIN_JOINT_SPAN_DEG)
         ax.set_title(run.joint_names[j], fontsize=9)
         ax.set_xlabel("time [s]", fontsize=8)
         ax.set_ylabel("angle [deg]", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, alpha=0.3)
         if k == 0:
-            ax.legend(loc="best", fontsize=7)
+            fig.legend(*ax.get_legend_handles_labels(), loc="outside upper right", ncols=2, fontsize=8)
     hidden = len(run.joint_names) - len(moving)
     note = f" ({hidden} still joint{'s' if hidden > 1 else ''} not shown)" if moving and hidden else ""
     fig.suptitle(f"Joint commands vs measured{note}{_subtitle(run)}")
@@ -370,17 +410,25 @@ def plot_tick_histogram(run: RunLog, path: Path) -> Path:
     ax.set_xlabel("compute per tick: retarget + balance + IK + checks [us]")
     ax.set_ylabel("ticks")
     ax.set_title(f"Controller tick time{_subtitle(run)}")
-    ax.legend(loc="best", fontsize=8)
+    _legend_outside(ax)
     ax.grid(True, alpha=0.3)
     return _save(fig, path)
 
 
 def _subtitle(run: RunLog) -> str:
-    bits = [f"{k} {run.meta[k]}" for k in ("source", "solver", "gain") if k in run.meta]
+    bits = [f"{k} {_short(run.meta[k])}" for k in ("source", "solver", "gain") if k in run.meta]
     return f" - {', '.join(bits)}" if bits else ""
 
 
-def plot_comparison(logs: Sequence[tuple[str, RunLog]], chain: str, path: Path) -> Path:
+def _short(value: Any) -> str:
+    """A value for a plot title: a source path becomes its file name, so the title fits."""
+    text = str(value)
+    if "/" in text and not text.startswith("synthetic:"):
+        return Path(text).name
+    return text
+
+
+def plot_comparison(logs: Sequence[tuple[str, RunLog]], chain: str, path: Path, title: str = "") -> Path:
     """Several runs of one chain in one figure, like the seed's figures 4.2 and 4.5: the front,
     side and top views of each run's effector path over the reference (of the first run with the
     chain), and each run's error norm over time below."""
@@ -392,30 +440,47 @@ def plot_comparison(logs: Sequence[tuple[str, RunLog]], chain: str, path: Path) 
     ref_name, ref_log = with_chain[0]
     ref = np.asarray(ref_log.targets[chain], dtype=np.float64).reshape(-1, 3)
     colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
-    for key, (title, h, v) in zip(("front", "side", "top"), VIEWS, strict=True):
+    for key, (view_title, h, v) in zip(("front", "side", "top"), VIEWS, strict=True):
         ax = axd[key]
+        shown = [ref[:, [h, v]]]
         for k, (name, log) in enumerate(with_chain):
             got = np.asarray(log.reached[chain], dtype=np.float64).reshape(-1, 3)
-            ax.plot(got[:, h], got[:, v], "-", color=colours[k % len(colours)], lw=1.3, label=name)
-        ax.plot(ref[:, h], ref[:, v], "--", color="black", lw=1.1, label=f"reference ({ref_name})", zorder=3)
+            shown.append(got[:, [h, v]])
+            ax.plot(got[:, h], got[:, v], color=colours[k % len(colours)], label=name, **_run_style(k))
+        ax.plot(
+            ref[:, h],
+            ref[:, v],
+            color="black",
+            lw=1.0,
+            ls=(0, (1, 1)),
+            label=f"reference ({ref_name})",
+            zorder=3,
+        )
         ax.set_xlabel(f"{_AXIS[h]} [m]")
         ax.set_ylabel(f"{_AXIS[v]} [m]")
-        ax.set_title(title)
+        ax.set_title(view_title)
+        _at_least_span(ax, np.vstack(shown), MIN_VIEW_SPAN_M)
         ax.set_aspect("equal", adjustable="datalim")
+        _few_ticks(ax)
         ax.grid(True, alpha=0.3)
-    axd["front"].legend(loc="best", fontsize=7)
+    _legend_outside(axd["top"])
     bx = axd["err"]
     for k, (name, log) in enumerate(with_chain):
         bx.plot(
-            log.times, chain_errors(log)[chain] * 1000.0, color=colours[k % len(colours)], lw=1.2, label=name
+            log.times,
+            chain_errors(log)[chain] * 1000.0,
+            color=colours[k % len(colours)],
+            label=name,
+            **_run_style(k),
         )
     bx.set_xlabel("time [s]")
     bx.set_ylabel("|effector - target| [mm]")
     bx.set_title("Error norm")
     bx.set_ylim(bottom=0.0)
     bx.grid(True, alpha=0.3)
-    bx.legend(loc="best", fontsize=8)
-    fig.suptitle(f"{chain}: effector trajectory and error, {len(with_chain)} runs (torso frame)")
+    _legend_outside(bx)
+    what = f"{title}, {chain}" if title else chain
+    fig.suptitle(f"{what}: effector trajectory and error, {len(with_chain)} runs (torso frame)")
     return _save(fig, path)
 
 
@@ -456,6 +521,8 @@ th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }
 th { background: #f0f0f0; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 figure { margin: 1.2em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { color: #555; font-size: 0.9em; } .muted { color: #777; }
+td.name, th { white-space: nowrap; } th { vertical-align: bottom; }
+.wide { overflow-x: auto; }
 """
 
 
@@ -498,12 +565,40 @@ def _figure(src: str, caption: str) -> str:
     )
 
 
+UNIT_SUFFIXES: tuple[tuple[str, str, float], ...] = (
+    # key suffix, unit shown in the table, scale from the key's unit
+    ("_m", "mm", 1000.0),
+    ("_mps", "mm/s", 1000.0),
+    ("_s", "s", 1.0),
+    ("_deg", "deg", 1.0),
+    ("_rad", "rad", 1.0),
+    ("_us", "us", 1.0),
+    ("_hz", "Hz", 1.0),
+)
+
+
+def display_rows(rows: Sequence[tuple[str, Any]]) -> list[tuple[str, Any]]:
+    """Metrics rows as a person reads them: the unit out of the key into brackets, lengths in mm
+    (as in the plots), e.g. ``("min_com_margin_m", 0.0172)`` -> ``("min_com_margin [mm]", 17.2)``."""
+    shown: list[tuple[str, Any]] = []
+    for key, value in rows:
+        leaf = key.rsplit(".", 1)[-1]
+        for suffix, unit, scale in UNIT_SUFFIXES:
+            if leaf.endswith(suffix) and len(leaf) > len(suffix):
+                number = isinstance(value, (int, float)) and not isinstance(value, bool)
+                shown.append((f"{key[: -len(suffix)]} [{unit}]", float(value) * scale if number else value))
+                break
+        else:
+            shown.append((key, value))
+    return shown
+
+
 def _kv_table(rows: Sequence[tuple[str, Any]]) -> str:
     cells = "".join(
         f"<tr><th>{html.escape(k)}</th>"
         f"<td{' class=num' if isinstance(v, (int, float)) and not isinstance(v, bool) else ''}>"
-        f"{html.escape(_fmt(v))}</td></tr>\n"
-        for k, v in rows
+        f"{html.escape(_cell(v) if isinstance(v, float) else _fmt(v))}</td></tr>\n"
+        for k, v in display_rows(rows)
     )
     return f"<table>\n{cells}</table>\n"
 
@@ -521,8 +616,8 @@ def write_report(run: RunLog, out_dir: Path | str) -> Path:
     plots = write_plots(run, out)
     title = str(run.meta.get("title") or run.meta.get("name") or "naoteleop run")
     parts = [
-        '<p class="muted">Raw numbers: <a href="metrics.json">metrics.json</a>. '
-        "Distances in metres, angles in degrees, tick times in microseconds.</p>"
+        '<p class="muted">Raw numbers (SI units): <a href="metrics.json">metrics.json</a>. '
+        "Below, distances in millimetres, angles in degrees, tick times in microseconds.</p>"
     ]
     chains = metrics.get("chains") or {}
     if chains:
@@ -633,12 +728,26 @@ def format_table(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
+def moving_chain(log: RunLog) -> str | None:
+    """The chain whose target travels farthest in a run (the one a motion is about), or None."""
+    best, best_length = None, 0.0
+    for chain in _chains(log):
+        points = np.asarray(log.targets[chain], dtype=np.float64).reshape(-1, 3)
+        points = points[np.isfinite(points).all(axis=1)]
+        length = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
+        if length > best_length:
+            best, best_length = chain, length
+    return best
+
+
 def write_summary(
     runs: Sequence[tuple[str, Mapping[str, Any]]],
     out_dir: Path | str,
     *,
     logs: Sequence[tuple[str, RunLog]] | None = None,
     links: Sequence[tuple[str, str]] = (),
+    title: str = "naoteleop runs",
+    figures: Sequence[tuple[str, str]] = (),
 ) -> Path:
     """Write ``summary.json``, ``summary.md`` and ``index.html`` for several runs.
 
@@ -648,6 +757,8 @@ def write_summary(
         runs: [(run name, its metrics)]; each run's report is expected in ``out_dir/<name>/``
             (``index.html`` links ``<name>/index.html``).
         out_dir: folder to write into (created).
+        title: the page's heading (e.g. the motion the runs share).
+        figures: [(relative PNG path, caption)] shown on the page above the table.
         logs: optional [(run name, RunLog)] of runs of the same motion: adds one comparison
             figure per chain (:func:`plot_comparison`, ``compare_<chain>.png``) to the page.
 
@@ -663,23 +774,24 @@ def write_summary(
         "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|",
     ]
     md += ["| " + " | ".join(_cell(v).replace("|", "\\|") for v in row) + " |" for row in rows]
-    (out / "summary.md").write_text("# naoteleop runs\n\n" + "\n".join(md) + "\n", "utf8")
+    (out / "summary.md").write_text(f"# {title}\n\n" + "\n".join(md) + "\n", "utf8")
 
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body_rows = []
     for (name, _), row in zip(runs, rows, strict=True):
         link = f'<a href="{html.escape(name, quote=True)}/index.html">{html.escape(name)}</a>'
-        tds = [f"<td>{link}</td>"] + [
+        tds = [f'<td class="name">{link}</td>'] + [
             f"<td{' class=num' if isinstance(v, (int, float)) and not isinstance(v, bool) else ''}>"
             f"{html.escape(_cell(v))}</td>"
             for v in row[1:]
         ]
         body_rows.append("<tr>" + "".join(tds) + "</tr>")
-    body = (
+    body = "".join(_figure(src, caption) for src, caption in figures)
+    body += (
         '<p class="muted">One row per run; click a run for its plots. Errors in millimetres, tick '
         'times in microseconds. Machine-readable: <a href="summary.json">summary.json</a>, '
         '<a href="summary.md">summary.md</a>.</p>\n'
-        f"<table>\n<tr>{head}</tr>\n" + "\n".join(body_rows) + "\n</table>"
+        f'<div class="wide"><table>\n<tr>{head}</tr>\n' + "\n".join(body_rows) + "\n</table></div>"
     )
     if links:
         items = "".join(
@@ -691,15 +803,18 @@ def write_summary(
     for _, log in logs or ():
         if len(log.times):
             chains += [c for c in _chains(log) if c not in chains]
-    figures = []
+    comparison = []
     for chain in sorted(chains, key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else 99, c)):
         png = plot_comparison(
-            [(n, lg) for n, lg in logs or () if len(lg.times)], chain, out / f"compare_{chain}.png"
+            [(n, lg) for n, lg in logs or () if len(lg.times)],
+            chain,
+            out / f"compare_{chain}.png",
+            title="" if title == "naoteleop runs" else title,
         )
         caption = f"{chain}: all runs against the reference"
-        figures.append(_figure(png.name, caption))
-    if figures:
-        body += "\n<h2>Comparison</h2>\n" + "\n".join(figures)
+        comparison.append(_figure(png.name, caption))
+    if comparison:
+        body += "\n<h2>Comparison</h2>\n" + "\n".join(comparison)
     index = out / "index.html"
-    index.write_text(_page("naoteleop runs", body), "utf8")
+    index.write_text(_page(title, body), "utf8")
     return index

@@ -172,7 +172,7 @@ def test_html_references_exactly_the_files(report_dir: Path) -> None:
         assert (report_dir / href).exists(), href
     text = index.read_text("utf8")
     assert "<script" not in text and "http://" not in text and "https://" not in text
-    assert "rms_error_m" in text  # the metrics table
+    assert "<th>chains.RArm.rms_error [mm]</th><td class=num>10.00</td>" in text  # the metrics table, in mm
     metrics = json.loads((report_dir / "metrics.json").read_text())
     assert metrics["chains"]["RArm"]["rms_error_m"] == pytest.approx(0.01)
 
