@@ -89,7 +89,7 @@ class ControllerConfig:
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
     """
 
-    solver: str = "dq"
+    solver: ik.Method = "dq"
     gain: float | None = None
     damping: float | None = None
     preset: str = "seed"
@@ -489,9 +489,9 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             rows["tick"].append(tick_us)
             clearance.append(_foot_clearance(state, measured, info.support))
             tracking = info.mode == "track"
+            body = kinematics.body_fk(readings)
             for chain in nao.CHAINS:
-                q_chain = measured[controller.slices[chain]]
-                reached_log[chain].append(kinematics.fk_matrix(chain, q_chain)[:3, 3])
+                reached_log[chain].append(body.effector(chain)[:3, 3].copy())
                 # errors count only while tracking: a held or eased posture has no target
                 targets_log[chain].append(info.targets[chain] if tracking and chain in info.targets else NAN3)
                 if tracking and chain in raw_error and chain in controller.raw_points:

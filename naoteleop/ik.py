@@ -28,7 +28,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -37,7 +37,8 @@ from naoteleop import kinematics, nao
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 
-SOLVERS: tuple[str, ...] = ("dq", "matrix")
+Method = Literal["dq", "matrix"]
+SOLVERS: tuple[Method, ...] = ("dq", "matrix")
 
 # The seed's presets for the control law (section 4): gain K and damping k.
 DEFAULT_GAIN = 10.0  # K [1/s]
@@ -79,9 +80,11 @@ def _bound_lists(chain_name: str) -> tuple[list[float], list[float]]:
     return lower.tolist(), upper.tolist()
 
 
-def check_solver(method: str) -> None:
+def check_solver(method: str) -> Method:
+    """``method`` if it is one of :data:`SOLVERS`, else :class:`UnknownNameError` listing them."""
     if method not in SOLVERS:
         raise UnknownNameError("IK solver", method, SOLVERS)
+    return method
 
 
 def check_target(chain_name: str, target_xyz: ArrayLike) -> FloatArray:
@@ -144,7 +147,7 @@ def _apply_fixed(chain_name: str, q: FloatArray, fixed: Mapping[str, float] | No
     return out
 
 
-def position_and_jacobian(chain_name: str, q: FloatArray, method: str) -> tuple[FloatArray, FloatArray]:
+def position_and_jacobian(chain_name: str, q: FloatArray, method: Method) -> tuple[FloatArray, FloatArray]:
     """((3,) effector position, (3, n) translation Jacobian) in the torso frame by ``method``."""
     if method == "dq":
         robot = kinematics.dq_robot(chain_name)
@@ -162,8 +165,11 @@ def position_and_jacobian(chain_name: str, q: FloatArray, method: str) -> tuple[
     return p, J
 
 
-def _damped_pinv_times(J: FloatArray, v: FloatArray, damping: float) -> FloatArray:
-    """``J^T (J J^T + k^2 I)^-1 v`` for a (3, n) J.
+def _damped_pinv_times(
+    J: FloatArray, v: FloatArray | tuple[float, float, float], damping: float
+) -> FloatArray:
+    """``J^T (J J^T + k^2 I)^-1 v`` for a (3, n) J and a (3,) v (an array or three floats): the
+    one damped law of the ``"dq"`` method.
 
     The 3x3 system is solved by Cramer's rule on Python floats: for one 3x3 system that is about
     7x cheaper than ``numpy.linalg.solve``'s call overhead, and ``k^2 > 0`` keeps it regular.
@@ -171,11 +177,11 @@ def _damped_pinv_times(J: FloatArray, v: FloatArray, damping: float) -> FloatArr
     (a, b, c), (_, e, f), (_, _, i) = (J @ J.T).tolist()  # symmetric: d = b, g = c, h = f
     k2 = damping * damping
     a, e, i = a + k2, e + k2, i + k2
-    x, y, z = v.tolist()
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
     co0, co1, co2 = e * i - f * f, f * c - b * i, b * f - e * c
     det = a * co0 + b * co1 + c * co2
     if det == 0.0:  # only with damping = 0 at a singularity
-        return np.asarray(np.linalg.pinv(J) @ v)
+        return np.asarray(np.linalg.pinv(J) @ np.asarray(v, dtype=float))
     w = (
         (co0 * x + co1 * y + co2 * z) / det,
         (co1 * x + (a * i - c * c) * y + (c * b - a * f) * z) / det,
@@ -194,7 +200,7 @@ def _moore_penrose_times(J: FloatArray, v: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.pinv(J, rcond=PINV_RCOND) @ v)
 
 
-def _delta(method: str, J: FloatArray, v: FloatArray, damping: float) -> FloatArray:
+def _delta(method: Method, J: FloatArray, v: FloatArray, damping: float) -> FloatArray:
     if method == "dq":
         return _damped_pinv_times(J, v, damping)
     return _moore_penrose_times(J, v)
@@ -204,7 +210,7 @@ def step(
     chain_name: str,
     q: ArrayLike,
     target_xyz: ArrayLike,
-    method: str = "dq",
+    method: Method = "dq",
     *,
     gain: float = DEFAULT_GAIN,
     damping: float = DEFAULT_DAMPING,
@@ -244,32 +250,28 @@ def step(
     if not inside:
         q_arr = np.minimum(np.maximum(q_arr, lower), upper)
     at_limit = not inside
+    p, J = position_and_jacobian(chain_name, q_arr, method)
     if method == "dq" and not fixed and not at_limit:
-        # The same law evaluated in C++ by DQRobotics' own controller (identical to
-        # _damped_pinv_times: J^T (J J^T + k^2 I)^-1 (K e + v_d); checked in the tests).
-        controller = _dq_controller(chain_name, gain, damping)
-        reference = np.zeros(4)
-        reference[1:] = target
-        if target_velocity is None:
-            velocity = controller.compute_setpoint_control_signal(q_arr, reference)
-        else:
-            feed_forward = np.array((0.0, *check_target(chain_name, target_velocity).tolist()))
-            velocity = controller.compute_tracking_control_signal(q_arr, reference, feed_forward)
-        if threshold_m > 0.0:
-            error = controller.get_last_error_signal()
-            if float(error @ error) < threshold_m * threshold_m:
-                return q_arr
-        velocity *= dt  # a fresh array from DQRobotics: update in place
-        velocity += q_arr
-        q_new = velocity
-    else:
-        p, J = position_and_jacobian(chain_name, q_arr, method)
-        error = target - p
-        if threshold_m > 0.0 and float(error @ error) < threshold_m * threshold_m:
+        # the common case on 3-vectors of Python floats (numpy's per-call overhead dominates)
+        (tx, ty, tz), (px, py, pz) = target.tolist(), p.tolist()
+        ex, ey, ez = tx - px, ty - py, tz - pz
+        if threshold_m > 0.0 and ex * ex + ey * ey + ez * ez < threshold_m * threshold_m:
             return q_arr
-        v = gain * error
+        vx, vy, vz = gain * ex, gain * ey, gain * ez
         if target_velocity is not None:
-            v = v + check_target(chain_name, target_velocity)
+            fx, fy, fz = check_target(chain_name, target_velocity).tolist()
+            vx, vy, vz = vx + fx, vy + fy, vz + fz
+        q_new = q_arr + dt * _damped_pinv_times(J, (vx, vy, vz), damping)
+        if not math.isfinite(q_new @ q_new):
+            return q_arr
+        return np.minimum(np.maximum(q_new, lower), upper)
+    error = target - p
+    if threshold_m > 0.0 and float(error @ error) < threshold_m * threshold_m:
+        return q_arr
+    v = gain * error
+    if target_velocity is not None:
+        v = v + check_target(chain_name, target_velocity)
+    if fixed or at_limit:
         free = _free_mask(chain_name, fixed)
         delta = _delta(method, J * free, v, damping) * free
         if at_limit:  # joints held by a limit leave the Jacobian, the others take up the motion
@@ -277,32 +279,12 @@ def step(
             if np.any(pushing_out):
                 free = free * ~pushing_out
                 delta = _delta(method, J * free, v, damping) * free
-        q_new = q_arr + dt * delta
+    else:
+        delta = _delta(method, J, v, damping)
+    q_new = q_arr + dt * delta
     if not math.isfinite(q_new @ q_new):  # a singular Moore-Penrose step: stay put
         return q_arr
     return np.minimum(np.maximum(q_new, lower), upper)
-
-
-_CONTROLLERS: dict[str, Any] = {}
-
-
-def _dq_controller(chain_name: str, gain: float, damping: float) -> Any:
-    """A DQRobotics ``DQ_PseudoinverseController`` (translation objective) for the chain, one per
-    chain, reused; its gain and damping are set to the requested values before use."""
-    entry = _CONTROLLERS.get(chain_name)
-    if entry is None:
-        from dqrobotics.robot_control import ControlObjective, DQ_PseudoinverseController
-
-        controller = DQ_PseudoinverseController(kinematics.dq_robot(chain_name))
-        controller.set_control_objective(ControlObjective.Translation)
-        entry = _CONTROLLERS[chain_name] = [controller, None, None]
-    if entry[1] != gain:
-        entry[0].set_gain(float(gain))
-        entry[1] = gain
-    if entry[2] != damping:
-        entry[0].set_damping(float(damping))
-        entry[2] = damping
-    return entry[0]
 
 
 def _restart_starts(chain_name: str, count: int) -> list[FloatArray]:
@@ -327,7 +309,7 @@ def _iterate(
     chain_name: str,
     target: FloatArray,
     q: FloatArray,
-    method: str,
+    method: Method,
     free: FloatArray,
     tolerance_m: float,
     max_iterations: int,
@@ -394,7 +376,7 @@ def solve(
     chain_name: str,
     target_xyz: ArrayLike,
     q0: ArrayLike | None = None,
-    method: str = "dq",
+    method: Method = "dq",
     *,
     tolerance_m: float = 1e-4,
     max_iterations: int = 300,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import cache
 from typing import Any, Literal
 
@@ -300,29 +301,170 @@ def _check_angle_names(angles: Mapping[str, float]) -> None:
         raise UnknownNameError("joint", unknown[0], nao.JOINTS)
 
 
-def chain_mass_moment(chain_name: str, q: ArrayLike) -> tuple[float, FloatArray]:
-    """(total mass [kg], sum of m_i * CoM_i in the torso frame (3,) [kg m]) of a chain's links."""
-    index, masses, coms = _link_tables()[chain_name]
-    frames = joint_frames(chain_name, q)[index]
-    positions = np.einsum("kij,kj->ki", frames[:, :3, :3], coms) + frames[:, :3, 3]
-    return float(masses.sum()), masses @ positions
+# --- The whole body in one pass ----------------------------------------------------------------
+
+BODY_CHAINS: tuple[str, ...] = nao.ALL_CHAINS
+"""Chain order of :class:`BodyFK`'s arrays."""
+
+_KNOWN_JOINTS = frozenset(nao.JOINTS)
+
+
+@dataclass(frozen=True)
+class _BodyTables:
+    """Constant tables of :func:`body_fk`: every chain of :data:`BODY_CHAINS` padded to ``width``
+    joints (a padding joint is the identity: theta = d = a = alpha = 0).
+
+    Attributes:
+        names: (C * width,) joint name of each slot (``""`` for padding, never a joint name).
+        slots: {chain: slice of its slots}. dof: (C,) joints per chain.
+        fixed: (C * width, 4, 4) constant ``Rx(alpha) Tx(a)`` of each slot.
+        theta0: (C * width,) theta offsets. moving: (C * width, 4, 4) ``Rz(0) Tz(d)`` template.
+        base: (C, 4, 4) T_torso_from_base. effector: (C, 4, 4) T_last_from_effector.
+        link_slot: (k,) slot of each link's MDH frame. masses: (k,) [kg].
+        coms_h: (k, 4, 1) link CoMs in their MDH frames, homogeneous (a trailing 1) [m].
+        torso_moment: (3,) torso mass times its CoM [kg m]. total_mass: [kg].
+    """
+
+    names: tuple[str, ...]
+    slots: dict[str, slice]
+    dof: tuple[int, ...]
+    width: int
+    fixed: FloatArray
+    theta0: FloatArray
+    moving: FloatArray
+    base: FloatArray
+    effector: FloatArray
+    link_slot: np.ndarray
+    masses: FloatArray
+    coms_h: FloatArray
+    torso_moment: FloatArray
+    total_mass: float
+
+
+@cache
+def _body_tables() -> _BodyTables:
+    models = [nao.chain(c) for c in BODY_CHAINS]
+    width = max(m.dof for m in models)
+    names: list[str] = []
+    fixed, theta0, d = [], [], []
+    link_slot, masses, coms = [], [], []
+    for ci, model in enumerate(models):
+        fixed_c, theta0_c, d_c = _fixed_link_parts(model.name)
+        pad = width - model.dof
+        names += [*model.joints, *([""] * pad)]
+        fixed += [*fixed_c, *([np.eye(4)] * pad)]
+        theta0 += [*theta0_c, *([0.0] * pad)]
+        d += [*d_c, *([0.0] * pad)]
+        index, link_masses, link_coms = _link_tables()[model.name]
+        link_slot += (ci * width + index).tolist()
+        masses += link_masses.tolist()
+        coms += link_coms.tolist()
+    moving = np.zeros((len(names), 4, 4))
+    moving[:, 2, 2] = 1.0
+    moving[:, 2, 3] = d
+    moving[:, 3, 3] = 1.0
+    torso = nao.LINKS[0]
+    return _BodyTables(
+        names=tuple(names),
+        slots={m.name: slice(ci * width, ci * width + m.dof) for ci, m in enumerate(models)},
+        dof=tuple(m.dof for m in models),
+        width=width,
+        fixed=np.array(fixed),
+        theta0=np.array(theta0),
+        moving=moving,
+        base=np.array([m.T_torso_from_base for m in models]),
+        effector=np.array([m.T_last_from_effector for m in models]),
+        link_slot=np.array(link_slot),
+        masses=np.array(masses),
+        coms_h=np.concatenate([np.array(coms), np.ones((len(coms), 1))], axis=1)[:, :, None],
+        torso_moment=torso.mass * np.asarray(torso.com, dtype=float),
+        total_mass=torso.mass + float(np.sum(masses)),
+    )
+
+
+@dataclass(frozen=True)
+class BodyFK:
+    """Every frame of the body at one posture, in the torso frame [m] (:func:`body_fk`).
+
+    Attributes:
+        frames: (C, W, 4, 4) MDH frames 1..W of each chain of :data:`BODY_CHAINS`, padded to the
+            longest chain (a padding slot repeats the chain's last frame).
+        effectors: (C, 4, 4) effector poses (``l_gripper``, ``r_gripper``, ``l_sole``, ...).
+        com: (3,) whole-body centre of mass [m].
+    """
+
+    frames: FloatArray
+    effectors: FloatArray
+    com: FloatArray
+
+    def effector(self, chain_name: str) -> FloatArray:
+        """(4, 4) the effector pose of a chain (a view)."""
+        return self.effectors[_chain_index(chain_name)]
+
+    def chain_frames(self, chain_name: str) -> FloatArray:
+        """(n + 1, 4, 4) like :func:`joint_frames`: MDH frames 1..n, then the effector (new array)."""
+        ci = _chain_index(chain_name)
+        dof = _body_tables().dof[ci]
+        return np.concatenate([self.frames[ci, :dof], self.effectors[ci][None]])
+
+
+@cache
+def _chain_index(chain_name: str) -> int:
+    if chain_name not in BODY_CHAINS:
+        raise UnknownNameError("chain", chain_name, BODY_CHAINS)
+    return BODY_CHAINS.index(chain_name)
+
+
+def body_fk(angles: Mapping[str, float], chain_q: Mapping[str, ArrayLike] | None = None) -> BodyFK:
+    """Every chain's frames and the whole-body CoM in one batched pass (seed eq. 2.35 for the CoM).
+
+    Args:
+        angles: {NAOqi joint name: angle [rad]}; a missing joint counts as 0, hands are ignored.
+        chain_q: {chain: (n,) angles [rad]} that replace those of ``angles`` for whole chains.
+
+    Raises :class:`UnknownNameError` for a name that is not a joint and
+    :class:`InvalidInputError` (naming the chain) for a non-finite angle.
+    """
+    tables = _body_tables()
+    if not _KNOWN_JOINTS.issuperset(angles):
+        _check_angle_names(angles)
+    get = angles.get
+    q = np.array([get(name, 0.0) for name in tables.names], dtype=float)
+    if chain_q is not None:
+        for chain_name, values in chain_q.items():
+            q[tables.slots[chain_name]] = values
+    if not math.isfinite(q @ q):
+        for chain_name, slots in tables.slots.items():
+            check_q(chain_name, q[slots])
+    theta = tables.theta0 + q
+    c, s = np.cos(theta), np.sin(theta)
+    moving = tables.moving.copy()
+    moving[:, 0, 0] = c
+    moving[:, 0, 1] = -s
+    moving[:, 1, 0] = s
+    moving[:, 1, 1] = c
+    n_chains, width = len(BODY_CHAINS), tables.width
+    links = (tables.fixed @ moving).reshape(n_chains, width, 4, 4)
+    frames = np.empty((n_chains, width, 4, 4))
+    T = tables.base
+    for i in range(width):
+        T = T @ links[:, i]
+        frames[:, i] = T
+    effectors = T @ tables.effector
+    # link CoMs in the torso frame: R_i c_i + p_i, as (3, 4) frames times homogeneous (c_i, 1)
+    link_frames = frames.reshape(n_chains * width, 4, 4)[tables.link_slot, :3]
+    positions = (link_frames @ tables.coms_h)[..., 0]
+    moment = tables.torso_moment + tables.masses @ positions
+    return BodyFK(frames=frames, effectors=effectors, com=moment / tables.total_mass)
 
 
 def com(angles: Mapping[str, float]) -> FloatArray:
-    """(3,) whole-body centre of mass in the torso frame [m] (seed eq. 2.35).
+    """(3,) whole-body centre of mass in the torso frame [m] (seed eq. 2.35; :func:`body_fk`).
 
     Args:
         angles: {NAOqi joint name: angle [rad]}; a missing joint counts as 0. Hands ignored.
     """
-    _check_angle_names(angles)
-    torso = nao.LINKS[0]
-    total = torso.mass
-    moment = torso.mass * np.asarray(torso.com, dtype=float)
-    for chain_name in nao.ALL_CHAINS:
-        m, mr = chain_mass_moment(chain_name, _chain_q(chain_name, angles))
-        total += m
-        moment = moment + mr
-    return np.asarray(moment / total)
+    return body_fk(angles).com
 
 
 def com_jacobian(chain_name: str, angles: Mapping[str, float]) -> FloatArray:

@@ -7,7 +7,6 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from naoteleop import balance, kinematics, nao, rotations
-from naoteleop.balance import _body
 from naoteleop.balance.balancer import _flat_ankle
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.experiments import START_POSTURE
@@ -205,36 +204,6 @@ def test_flat_ankle_cancels_the_leg_orientation() -> None:
             np.testing.assert_allclose(T[:3, 2], goal[:, 2], atol=1e-9)
             checked += 1
     assert checked >= 10
-
-
-# --- the fast paths of Balancer.update against the straightforward functions ------------------
-
-
-def _random_angles(rng: np.random.Generator) -> dict[str, float]:
-    return {name: float(rng.uniform(j.lower, j.upper)) for name, j in nao.JOINTS.items()}
-
-
-def test_body_fk_matches_per_chain_fk_and_com() -> None:
-    rng = np.random.default_rng(11)
-    for _ in range(25):
-        angles = _random_angles(rng)
-        if rng.random() < 0.3:  # missing joints count as 0
-            for name in rng.choice(sorted(angles), size=5, replace=False):
-                del angles[name]
-        effectors, com = _body.body_fk(angles)
-        for i, chain in enumerate(nao.ALL_CHAINS):
-            q = [angles.get(n, 0.0) for n in nao.joint_names(chain)]
-            np.testing.assert_allclose(effectors[i], kinematics.fk_matrix(chain, q), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(com, kinematics.com(angles), rtol=0, atol=1e-12)
-        legs = {side: rng.uniform(*nao.limits(balance.LEG_OF_SIDE[side])) for side in ("left", "right")}
-        _, com_legs = _body.body_fk(angles, legs)
-        merged = {**angles, **{n: float(v) for side in legs for n, v in zip(
-            nao.joint_names(balance.LEG_OF_SIDE[side]), legs[side], strict=True)}}  # fmt: skip
-        np.testing.assert_allclose(com_legs, kinematics.com(merged), rtol=0, atol=1e-12)
-    with pytest.raises(UnknownNameError):
-        _body.body_fk({"LKnee": 0.1})
-    with pytest.raises(InvalidInputError, match="LArm"):
-        _body.body_fk({"LElbowRoll": float("nan")})
 
 
 def test_tilt_rotations_against_scipy() -> None:

@@ -169,7 +169,20 @@ def test_dq_step_is_algorithm_1(chain: str, seed: int, feed_forward: bool) -> No
         target_velocity=v_d if feed_forward else None,
     )
     np.testing.assert_allclose(ours, expected, atol=1e-12)
-    # the Python path (taken with fixed joints) agrees with the DQRobotics-controller path
+    # DQRobotics' own controller (the same law in C++) gives the same step: a parity check
+    from dqrobotics.robot_control import ControlObjective, DQ_PseudoinverseController
+
+    peer = DQ_PseudoinverseController(kinematics.dq_robot(chain))
+    peer.set_control_objective(ControlObjective.Translation)
+    peer.set_gain(gain)
+    peer.set_damping(damping)
+    reference = np.array([0.0, *target])
+    if feed_forward:
+        velocity = peer.compute_tracking_control_signal(q, reference, np.array([0.0, *v_d]))
+    else:
+        velocity = peer.compute_setpoint_control_signal(q, reference)
+    np.testing.assert_allclose(ours, np.clip(q + dt * np.asarray(velocity), lower, upper), rtol=0, atol=1e-12)
+    # held joints leave the Jacobian
     first = nao.joint_names(chain)[0]
     held = ik.step(
         chain, q, target, "dq", gain=gain, damping=damping, dt=dt, fixed={first: q[0]},

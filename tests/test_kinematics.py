@@ -34,8 +34,9 @@ def test_fk_matches_urdf(chain: str, method: str) -> None:
         angles = dict(zip(nao.joint_names(chain), q, strict=True))
         reference = urdf.link_pose(EFFECTOR_LINK[chain], angles)
         ours = kinematics.fk(chain, q, method=method)
-        np.testing.assert_allclose(ours[:3, 3], reference[:3, 3], atol=1e-6)
-        np.testing.assert_allclose(ours[:3, :3], reference[:3, :3], atol=1e-6)  # rotation, so ~rad
+        # measured: 3e-16 m, 1e-15 in the rotation (both methods); the bound leaves rounding room
+        np.testing.assert_allclose(ours[:3, 3], reference[:3, 3], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ours[:3, :3], reference[:3, :3], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(ours[3], [0, 0, 0, 1])
 
 
@@ -107,8 +108,48 @@ def test_com_matches_urdf_at_random_configurations() -> None:
         }
         ours = kinematics.com(angles)
         reference = urdf.com(angles)
-        assert np.linalg.norm(ours - reference) < 1e-3  # Done-when bound; observed ~1e-6
+        # observed 1.6e-6 m: the URDF's finger and sensor frames carry 2 mg placeholder masses
+        assert np.linalg.norm(ours - reference) < 1e-5
     np.testing.assert_allclose(kinematics.com({}), [0.0212, 0.0, -0.0356], atol=1e-4)  # DESIGN.md
+
+
+def test_body_fk_puts_every_frame_and_the_com_where_the_urdf_does() -> None:
+    joints, _ = urdf.load()
+    rng = np.random.default_rng(RNG_SEED + 5)
+    for trial in range(25):
+        angles = random_angles(rng)
+        if trial % 3 == 0:  # a missing joint counts as 0
+            for name in rng.choice(sorted(angles), size=5, replace=False):
+                del angles[name]
+        full = {name: angles.get(name, 0.0) for name in nao.BODY_JOINTS}
+        body = kinematics.body_fk(angles)
+        for chain in nao.ALL_CHAINS:
+            frames = body.chain_frames(chain)
+            assert frames.shape == (nao.chain(chain).dof + 1, 4, 4)
+            for i, name in enumerate(nao.joint_names(chain)):
+                child = urdf.link_pose(joints[name].child, full)
+                axis = child[:3, :3] @ joints[name].axis / np.linalg.norm(joints[name].axis)
+                np.testing.assert_allclose(frames[i, :3, 3], child[:3, 3], rtol=0, atol=1e-12)
+                np.testing.assert_allclose(frames[i, :3, 2], axis, rtol=0, atol=1e-12)
+            reference = urdf.link_pose(EFFECTOR_LINK[chain], full)
+            np.testing.assert_allclose(body.effector(chain), reference, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(frames[-1], body.effector(chain))
+        assert np.linalg.norm(body.com - urdf.com(full)) < 1e-5
+    # whole chains replaced: the same as those angles given by name
+    legs = {chain: random_q(chain, rng) for chain in ("LLeg", "RLeg")}
+    merged = {**angles, **{n: v for c, q in legs.items() for n, v in zip(nao.joint_names(c), q, strict=True)}}
+    np.testing.assert_array_equal(kinematics.body_fk(angles, legs).com, kinematics.body_fk(merged).com)
+
+
+def test_body_fk_refuses_bad_input_naming_it() -> None:
+    with pytest.raises(UnknownNameError, match="LKnee"):
+        kinematics.body_fk({"LKnee": 0.1})
+    with pytest.raises(InvalidInputError, match=r"LArm.*LElbowRoll"):
+        kinematics.body_fk({"LElbowRoll": float("nan")})
+    with pytest.raises(InvalidInputError, match="RLeg"):
+        kinematics.body_fk({}, {"RLeg": [0.0, 0.0, np.inf, 0.0, 0.0, 0.0]})
+    with pytest.raises(UnknownNameError, match="LArm"):
+        kinematics.body_fk({}).effector("Arm")
 
 
 @pytest.mark.parametrize("chain", nao.ALL_CHAINS)

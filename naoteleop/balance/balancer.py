@@ -46,7 +46,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from naoteleop import geometry, ik, kinematics, nao
-from naoteleop.balance._body import body_fk, body_leg_index
 from naoteleop.balance.stability import LEG_OF_SIDE, OTHER_SIDE, FootGeometry, check_support, leg_q
 from naoteleop.balance.support import Phase, SupportState, next_phase
 from naoteleop.errors import InvalidInputError, UnknownNameError
@@ -140,6 +139,9 @@ def _leg_axes(chain_name: str) -> tuple[FloatArray, FloatArray, tuple[float, ...
     return K, K @ K, tuple(lower.tolist()), tuple(upper.tolist())
 
 
+_LLEG, _RLEG = kinematics.BODY_CHAINS.index("LLeg"), kinematics.BODY_CHAINS.index("RLeg")
+
+
 class Balancer:
     """The support state machine and CoM controller of the module docstring (explicit state).
 
@@ -195,10 +197,9 @@ class Balancer:
         max_tilt_correction_rad: float = 0.2,
         swing_clearance_m: float = 0.015,
     ) -> None:
-        ik.check_solver(solver)
+        self.solver: ik.Method = ik.check_solver(solver)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
-        self.solver = solver
         self.dt = float(dt)
         self.gain = ik.DEFAULT_GAIN if gain is None else float(gain)
         self.damping = ik.DEFAULT_DAMPING if damping is None else float(damping)
@@ -293,9 +294,11 @@ class Balancer:
 
         # measurement: CoM relative to each sole, in ground axes
         model = self.com_feedback == "model"  # the commanded legs, the soles flat
-        effectors, com_t = body_fk(angles, self.q if model else None)
-        li, ri = body_leg_index()
-        soles = {"left": effectors[li].tolist(), "right": effectors[ri].tolist()}
+        body = kinematics.body_fk(
+            angles, {"LLeg": self.q["left"], "RLeg": self.q["right"]} if model else None
+        )
+        soles = {"left": body.effectors[_LLEG].tolist(), "right": body.effectors[_RLEG].tolist()}
+        com_t = body.com
         frame_side: Side = "left" if self.support == "double" else self.support
         if model:
             R = self._R0_rows
