@@ -36,7 +36,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,7 +52,8 @@ ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
-SOLVERS: tuple[str, ...] = (*ik.SOLVERS, "wb")
+Solver = Literal["dq", "matrix", "wb"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb")
 """The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
 legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
 
@@ -100,7 +101,7 @@ class ControllerConfig:
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
     """
 
-    solver: ik.Method = "dq"
+    solver: Solver = "dq"
     gain: float | None = None
     damping: float | None = None
     preset: str = "seed"
@@ -178,6 +179,8 @@ class Controller:
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
+        # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
+        self.ik_method: ik.Method = "dq" if config.solver == "wb" else config.solver
         if config.solver == "wb":
             self.wholebody = wholebody.WholeBody(
                 self.q,
@@ -186,7 +189,7 @@ class Controller:
                 ),
             )
         self.balancer = (
-            balance.Balancer(config.solver, config.dt, gain=None, damping=None)
+            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
             if config.balance and self.wholebody is None
             else None
         )
@@ -321,7 +324,7 @@ class Controller:
                 if self.wholebody is not None:
                     continue
                 desired[idx] = ik.step(
-                    chain, self.q[idx], goal, cfg.solver, gain=self.gain, damping=self.damping,
+                    chain, self.q[idx], goal, self.ik_method, gain=self.gain, damping=self.damping,
                     dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
                 )  # fmt: skip
             requested = frame.support
@@ -339,7 +342,7 @@ class Controller:
                 for chain in LEG_CHAINS:
                     idx = self.slices[chain]
                     desired[idx] = ik.step(
-                        chain, self.q[idx], targets[chain], cfg.solver, gain=self.gain,
+                        chain, self.q[idx], targets[chain], self.ik_method, gain=self.gain,
                         damping=self.damping, dt=cfg.dt, fixed={nao.joint_names(chain)[0]: hip},
                     )  # fmt: skip
         info = TickInfo(mode=mode, targets=targets, support="double")
@@ -431,8 +434,7 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            method = "dq" if self.config.solver == "wb" else self.config.solver
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=method).q
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
             self.reach_q[chain] = q[idx].copy()
         return q
 
