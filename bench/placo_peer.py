@@ -27,8 +27,11 @@ and ``margin_m``. Without it, StandInit and targets moving on Lissajous curves (
 hands' StandInit positions.
 
 ``--serve`` answers lines on stdin, one JSON line each on stdout: ``run N`` -> {"solve_us": [...],
-"iteration_us": [...]} (per call [us]); ``checks`` -> how well the task was held; ``quit`` (or end
-of input) stops. A first line {"ready": true, ...} tells that the model is loaded and warm.
+"iteration_us": [...]} (per call [us]); ``checks`` -> how well the task was held;
+``converge I N`` -> from the start posture (base at the identity), the hands' targets set to the
+task's I-th pair, N solves: {"hands": {"LArm": (3,), "RArm": (3,)}, "com_xy": (2,), "q": {joint:
+rad}} (for comparing solutions on one frame); ``quit`` (or end of input) stops. A first line
+{"ready": true, ...} tells that the model is loaded and warm.
 """
 
 from __future__ import annotations
@@ -159,6 +162,7 @@ class Peer:
         self.urdf = urdf
         self.robot = placo.RobotWrapper(str(body_only_urdf(urdf, self._tmp.name)))
         posture = {**STAND_INIT, **task.get("posture", {})}
+        self.posture = posture
         for name in self.robot.joint_names():
             self.robot.set_joint(name, float(posture.get(name, 0.0)))
         self.robot.update_kinematics()  # floating base at the identity: world = starting torso frame
@@ -219,6 +223,26 @@ class Peer:
             if check:
                 self._check(i)
         return solve_us, iteration_us
+
+    def converge(self, i: int, iterations: int) -> dict[str, Any]:
+        """From the start posture, the I-th targets, ``iterations`` solves: where the hands and the
+        CoM end up, and the joint angles."""
+        self.robot.set_T_world_fbase(np.eye(4))
+        for name in self.robot.joint_names():
+            self.robot.set_joint(name, float(self.posture.get(name, 0.0)))
+            self.robot.set_joint_velocity(name, 0.0)
+        self.robot.update_kinematics()
+        j = i % self.n_targets
+        for chain, hand_task in self.hands.items():
+            hand_task.target_world = self.targets[chain][j]
+        for _ in range(iterations):
+            self.solver.solve(True)
+            self.robot.update_kinematics()
+        return {
+            "hands": {c: self.robot.get_T_world_frame(f)[:3, 3].tolist() for c, f in HANDS.items()},
+            "com_xy": np.asarray(self.robot.com_world())[:2].tolist(),
+            "q": {name: float(self.robot.get_joint(name)) for name in BODY_JOINTS},
+        }
 
     def _check(self, i: int) -> None:
         for chain, frame in HANDS.items():
@@ -284,10 +308,12 @@ def serve(peer: Peer) -> None:
             reply({"solve_us": solve_us, "iteration_us": iteration_us})
         elif words[0] == "checks":
             reply(peer.checks())
+        elif words[0] == "converge" and len(words) == 3 and words[1].isdigit() and words[2].isdigit():
+            reply(peer.converge(int(words[1]), int(words[2])))
         elif words[0] == "quit":
             return
         else:
-            reply({"error": f"unknown request {line.strip()!r}; known: run N, checks, quit"})
+            reply({"error": f"unknown request {line.strip()!r}; known: run N, checks, converge I N, quit"})
 
 
 def main() -> None:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, controller, ik, nao, sources
+from naoteleop import balance, controller, ik, nao, sources, wholebody
 from naoteleop.retarget import Retargeter
 from naoteleop.robots.kinematic import KinematicRobot
 from naoteleop.skeleton import Motion
@@ -50,7 +50,10 @@ CLIP = REPO / "data" / "mocap" / "01_01.bvh"
 PEER_VENV = REPO / ".venv-placo"
 PEER_SCRIPT = REPO / "bench" / "placo_peer.py"
 PLACO = "placo==0.10.2"
-SOLVERS: tuple[str, ...] = ("dq", "matrix")
+SOLVERS: tuple[str, ...] = controller.SOLVERS
+RESULTS = REPO / "bench" / "results"
+CONVERGE_FRAMES = 12  # frames of the peer task on which wb's and placo's solutions are compared
+CONVERGE_ITERATIONS = 300
 SYNTHETIC: tuple[str, ...] = ("both-arms", "left-leg-raise")
 DEMO_RSS_GOAL_MB = 1024.0
 
@@ -113,6 +116,7 @@ def timed_parts() -> Iterator[dict[str, list[float]]]:
     depth = {"tick": 0, "balance": 0}
     clock = time.perf_counter_ns
     step, update = ik.step, balance.Balancer.update
+    wb_step = wholebody.WholeBody.step
     retarget_update, retarget_reset = Retargeter.update, Retargeter.reset
     reachable, tick = controller.Controller.reachable, controller.Controller.tick
 
@@ -147,6 +151,7 @@ def timed_parts() -> Iterator[dict[str, list[float]]]:
 
     ik.step = timed("arm_ik_step", step, arm_step)
     balance.Balancer.update = timed("balance", update, in_tick, scope="balance")  # type: ignore[method-assign]
+    wholebody.WholeBody.step = timed("wb_step", wb_step, in_tick)  # type: ignore[method-assign]
     Retargeter.update = timed("retarget", retarget_update, always)  # type: ignore[method-assign]
     Retargeter.reset = reset  # type: ignore[method-assign]
     controller.Controller.reachable = timed("reachable", reachable, always)  # type: ignore[method-assign]
@@ -156,6 +161,7 @@ def timed_parts() -> Iterator[dict[str, list[float]]]:
     finally:
         ik.step = step
         balance.Balancer.update = update  # type: ignore[method-assign]
+        wholebody.WholeBody.step = wb_step  # type: ignore[method-assign]
         Retargeter.update = retarget_update  # type: ignore[method-assign]
         Retargeter.reset = retarget_reset  # type: ignore[method-assign]
         controller.Controller.reachable = reachable  # type: ignore[method-assign]
@@ -173,7 +179,8 @@ def breakdown(motion: Motion, solver: str) -> dict[str, Any]:
     tick_mean = float(np.mean(log.tick_us))
     per_tick = {
         name: float(np.sum(parts[name])) / ticks
-        for name in ("retarget", "reachable", "arm_ik_step", "balance")
+        for name in ("retarget", "reachable", "arm_ik_step", "balance", "wb_step")
+        if name in parts
     }
     per_tick["rest"] = tick_mean - sum(per_tick.values())
     per_call = {name: {"calls": len(v), "median_us": med(v)} for name, v in parts.items() if v}
@@ -295,6 +302,75 @@ def peer_task(log: controller.RunLog) -> dict[str, Any]:
     }
 
 
+# --- wb alone, and its solution against placo's ------------------------------------------------
+
+
+def stand_init() -> np.ndarray:
+    return np.array([nao.STAND_INIT[n] for n in wholebody.JOINT_NAMES])
+
+
+def wb_step_block(
+    task: Mapping[str, Any], calls: int, solver: wholebody.WholeBody | None = None
+) -> list[float]:
+    """``calls`` :meth:`WholeBody.step` calls on the peer's task (StandInit, the same hand targets in
+    the same order, double support): microseconds per call (kinematics, QP, integration)."""
+    targets = {c: np.asarray(task["targets"][c], dtype=float) for c in ("LArm", "RArm")}
+    n = min(len(v) for v in targets.values())
+    wb = solver if solver is not None else wholebody.WholeBody(stand_init())
+    q = wb.q.copy()
+    clock = time.perf_counter_ns
+    out: list[float] = []
+    for k in range(calls):
+        i = k % n
+        goal = {"LArm": targets["LArm"][i], "RArm": targets["RArm"][i]}
+        t0 = clock()
+        q = wb.step(q, goal).q
+        out.append((clock() - t0) / 1e3)
+    return out
+
+
+def compare_solutions(peer: PeerProcess, task: Mapping[str, Any]) -> dict[str, Any]:
+    """On :data:`CONVERGE_FRAMES` frames of the task: both solvers from StandInit, the frame's hand
+    targets, :data:`CONVERGE_ITERATIONS` steps each; where the hands end up (distance between the
+    two solutions and each one's error to the target) and the CoM."""
+    targets = {c: np.asarray(task["targets"][c], dtype=float) for c in ("LArm", "RArm")}
+    n = min(len(v) for v in targets.values())
+    rows = []
+    for i in np.linspace(0, n - 1, CONVERGE_FRAMES).astype(int).tolist():
+        theirs = peer.ask(f"converge {i} {CONVERGE_ITERATIONS}")
+        wb = wholebody.WholeBody(stand_init())
+        q = wb.q.copy()
+        goal = {c: targets[c][i] for c in targets}
+        for _ in range(CONVERGE_ITERATIONS):
+            out = wb.step(q, goal)
+            q = out.q
+        body = wb.kinematics(q)
+        for k, chain in enumerate(("LArm", "RArm")):
+            ours = body.positions[k].copy()
+            placo_hand = np.asarray(theirs["hands"][chain])
+            rows.append(
+                {
+                    "frame": i,
+                    "chain": chain,
+                    "between_m": float(np.linalg.norm(ours - placo_hand)),
+                    "wb_error_m": float(np.linalg.norm(ours - goal[chain])),
+                    "placo_error_m": float(np.linalg.norm(placo_hand - goal[chain])),
+                }
+            )
+    between = [r["between_m"] for r in rows]
+    return {
+        "frames": CONVERGE_FRAMES,
+        "iterations": CONVERGE_ITERATIONS,
+        "hands_apart_median_m": med(between),
+        "hands_apart_max_m": float(np.max(between)),
+        "wb_error_median_m": med([r["wb_error_m"] for r in rows]),
+        "wb_error_max_m": float(np.max([r["wb_error_m"] for r in rows])),
+        "placo_error_median_m": med([r["placo_error_m"] for r in rows]),
+        "placo_error_max_m": float(np.max([r["placo_error_m"] for r in rows])),
+        "rows": rows,
+    }
+
+
 # --- end to end ------------------------------------------------------------------------------
 
 
@@ -367,6 +443,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     warm_motion = clips.get("01_01", next(iter(clips.values())))
     note(f"warm-up run ({warm_motion.source}, dq)")
     warm_log, _ = run_once(warm_motion, "dq")
+    task = peer_task(warm_log)
+    wb_alone: list[list[float]] = []
+    wb_warm = wholebody.WholeBody(stand_init())
+    wb_step_block(task, 300, wb_warm)
 
     peer: PeerProcess | None = None
     if args.no_peer:
@@ -381,7 +461,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         else:
             note(f"peer: {why}")
             try:
-                peer = PeerProcess(python, peer_task(warm_log), urdf)
+                peer = PeerProcess(python, task, urdf)
                 peer.ask(f"run {max(200, peer_calls // 5)}")  # warm-up on top of the peer's own
             except (RuntimeError, OSError, ValueError) as exc:
                 result["peer"] = {"skipped": str(exc)}
@@ -401,6 +481,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             answer = peer.ask(f"run {peer_calls}")
             peer_solve.append(answer["solve_us"])
             peer_iteration.append(answer["iteration_us"])
+        note(f"wb step block {len(wb_alone) + 1} ({peer_calls} calls, the peer's task)")
+        wb_alone.append(wb_step_block(task, peer_calls, wb_warm))
 
     try:
         for r in range(rounds):
@@ -417,6 +499,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 ticks[solver].append(np.concatenate(block))
         peer_block()
         checks = peer.ask("checks") if peer is not None else None
+        if peer is not None:
+            note(f"wb against placo: {CONVERGE_FRAMES} frames, {CONVERGE_ITERATIONS} steps each")
+            result["solution_vs_peer"] = compare_solutions(peer, task)
     finally:
         if peer is not None:
             peer.close()
@@ -432,6 +517,16 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "per_motion_median_us": {name: med(v) for name, v in per_motion[solver].items()},
         }
     result["tick"] = tick
+    pooled_wb = [v for b in wb_alone for v in b]
+    result["wb_step"] = {
+        "what": "WholeBody.step alone on the peer's task (StandInit, the same hand targets, double "
+        "support): kinematics + QP + integration",
+        "kinematics": wb_warm.kinematics.name,
+        "calls": len(pooled_wb),
+        "median_us": med(pooled_wb),
+        "p99_us": pct(pooled_wb, 99),
+        "block_medians_us": [med(b) for b in wb_alone],
+    }
 
     if peer is not None:
         solve = [v for b in peer_solve for v in b]
@@ -455,6 +550,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 "vs_iteration": tick[s]["median_us"] / result["peer"]["iteration_median_us"],
             }
             for s in SOLVERS
+        }
+        result["ratio_wb_step_over_peer"] = {
+            "vs_solve": result["wb_step"]["median_us"] / result["peer"]["solve_median_us"],
+            "vs_iteration": result["wb_step"]["median_us"] / result["peer"]["iteration_median_us"],
         }
 
     breakdown_motion = clips.get("01_01", warm_motion)
@@ -536,6 +635,27 @@ def table(result: Mapping[str, Any]) -> str:
                 f"  ratio ours/peer ({solver}): {r['vs_solve']:.1f} x solve, "
                 f"{r['vs_iteration']:.1f} x iteration  (goal <= 1)"
             )
+    wb = result.get("wb_step")
+    if wb:
+        lines += [
+            "",
+            f"wb step alone ({wb['kinematics']} kinematics, the peer's task): "
+            f"median {wb['median_us']:.1f} us, p99 {wb['p99_us']:.1f} us over {wb['calls']} calls",
+        ]
+        if "ratio_wb_step_over_peer" in result:
+            r = result["ratio_wb_step_over_peer"]
+            lines.append(
+                f"  ratio wb step / placo: {r['vs_solve']:.2f} x solve, {r['vs_iteration']:.2f} x iteration"
+            )
+    sol = result.get("solution_vs_peer")
+    if sol:
+        lines.append(
+            f"  same frames ({sol['frames']}, {sol['iterations']} steps from StandInit): hands apart median "
+            f"{1e3 * sol['hands_apart_median_m']:.1f} mm (max {1e3 * sol['hands_apart_max_m']:.1f}); "
+            f"error to target wb {1e3 * sol['wb_error_median_m']:.1f} "
+            f"(max {1e3 * sol['wb_error_max_m']:.1f}), "
+            f"placo {1e3 * sol['placo_error_median_m']:.1f} (max {1e3 * sol['placo_error_max_m']:.1f}) mm"
+        )
     lines += ["", "tick breakdown (one instrumented run; mean us per tick; per-call medians):"]
     for solver, b in result["breakdown"].items():
         parts = b["per_tick_mean_us"]
@@ -573,9 +693,80 @@ def table(result: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def markdown(result: Mapping[str, Any]) -> str:
+    """The README table (bench/results/teleop_bench.md) of :func:`measure`'s figures."""
+    m = result["machine"]
+    solvers = list(result["tick"])
+    peer = result["peer"]
+    ratio = result.get("ratio_ours_over_peer", {})
+    head = "| | " + " | ".join(solvers) + " |\n| --- |" + " --- |" * len(solvers)
+    rows = [
+        "| controller tick, median / p99 [us] | "
+        + " | ".join(
+            f"{result['tick'][s]['median_us']:.0f} / {result['tick'][s]['p99_us']:.0f}" for s in solvers
+        )
+        + " |",
+        "| tick / placo solve (goal <= 1) | "
+        + " | ".join(f"**{ratio[s]['vs_solve']:.1f}**" if s in ratio else "-" for s in solvers)
+        + " |",
+    ]
+    b = result.get("breakdown", {})
+    if b:
+        rows.append(
+            "| 01_01 tick mean: retarget / reachable / IK or wb step / balance / rest [us] | "
+            + " | ".join(
+                " / ".join(
+                    f"{b[s]['per_tick_mean_us'].get(k, 0.0):.0f}"
+                    for k in (
+                        "retarget",
+                        "reachable",
+                        "wb_step" if s == "wb" else "arm_ik_step",
+                        "balance",
+                        "rest",
+                    )
+                )
+                for s in solvers
+            )
+            + " |"
+        )
+    text = [f"Measured {m['date']}, {m['cpus']} shared cores, load {m['load_average']} -> "
+            f"{m.get('load_average_end')}; medians.", "", head, *rows, ""]  # fmt: skip
+    wb = result.get("wb_step")
+    if "skipped" in peer:
+        text.append(f"placo: skipped ({peer['skipped']}).")
+    else:
+        text.append(
+            f"placo {peer['placo']} whole-body step (solve(True)) in the same run: median "
+            f"{peer['solve_median_us']:.1f} us, p99 {peer['solve_p99_us']:.0f} us; with update_kinematics "
+            f"{peer['iteration_median_us']:.1f} us."
+        )
+    if wb:
+        line = (
+            f"The wb step alone (kinematics, QP, integration; placo's task and targets): median "
+            f"{wb['median_us']:.1f} us, p99 {wb['p99_us']:.0f} us"
+        )
+        if "ratio_wb_step_over_peer" in result:
+            r = result["ratio_wb_step_over_peer"]
+            line += f", **{r['vs_solve']:.2f}x** placo's solve ({r['vs_iteration']:.2f}x its iteration)"
+        text.append(line + ".")
+    sol = result.get("solution_vs_peer")
+    if sol:
+        text.append(
+            f"Same frames ({sol['frames']} of the 01_01 run, {sol['iterations']} steps each from StandInit): "
+            f"the two solvers' hands end {1e3 * sol['hands_apart_median_m']:.1f} mm apart (median; max "
+            f"{1e3 * sol['hands_apart_max_m']:.1f}); error to the target wb "
+            f"{1e3 * sol['wb_error_median_m']:.1f} mm (max {1e3 * sol['wb_error_max_m']:.1f}), "
+            f"placo {1e3 * sol['placo_error_median_m']:.1f} mm (max {1e3 * sol['placo_error_max_m']:.1f})."
+        )
+    return "\n".join(text) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--write", action="store_true", help="also write bench/results/teleop_bench.{json,md}"
+    )
     parser.add_argument(
         "--quick",
         action="store_true",
@@ -591,6 +782,11 @@ def main() -> None:
         parser.error("--rounds must be >= 1")
     result = measure(args)
     print(json.dumps(result, indent=2) if args.json else table(result))
+    if args.write:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / "teleop_bench.json").write_text(json.dumps(result, indent=1) + "\n")
+        (RESULTS / "teleop_bench.md").write_text(markdown(result))
+        note(f"wrote {RESULTS / 'teleop_bench.json'} and .md")
 
 
 if __name__ == "__main__":

@@ -305,12 +305,11 @@ def _skew(v: FloatArray) -> FloatArray:
 
 def _rotation_error(R_goal: FloatArray, R: FloatArray) -> FloatArray:
     """(3,) rotation vector turning ``R`` into ``R_goal`` (both in the same frame), exact log."""
-    E = R_goal @ R.T
-    cos = min(max((E[0, 0] + E[1, 1] + E[2, 2] - 1.0) / 2.0, -1.0), 1.0)
-    angle = math.acos(cos)
-    v = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = (R_goal @ R.T).tolist()
+    angle = math.acos(min(max((e00 + e11 + e22 - 1.0) / 2.0, -1.0), 1.0))
     s = math.sin(angle)
-    return v * (0.5 if s < 1e-9 else angle / (2.0 * s))
+    k = 0.5 if s < 1e-9 else angle / (2.0 * s)
+    return np.array([k * (e21 - e12), k * (e02 - e20), k * (e10 - e01)])
 
 
 def _flatten(T: FloatArray) -> FloatArray:
@@ -554,20 +553,23 @@ class WholeBody:
         b = self._b
         w = self._w
         targets = hand_targets or {}
+        hand_k = cfg.hand_gain * dt
         for chain, r in (("LArm", 0), ("RArm", 3)):
             goal = targets.get(chain)
             if goal is None:
                 w[r : r + 3] = 0.0
                 b[r : r + 3] = 0.0
                 continue
-            err = np.asarray(goal, dtype=float) - positions[r // 3]
-            norm = math.sqrt(float(err @ err))
-            if norm > cfg.max_hand_error_m:  # far (out of reach): a steady pull, no overshoot
-                err *= cfg.max_hand_error_m / norm
-            err *= cfg.hand_gain * dt
+            gx, gy, gz = np.asarray(goal, dtype=float).tolist()
+            px, py, pz = positions[r // 3].tolist()
+            ex, ey, ez = gx - px, gy - py, gz - pz
+            norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+            k = hand_k if norm <= cfg.max_hand_error_m else hand_k * cfg.max_hand_error_m / norm
+            ex, ey, ez = k * ex, k * ey, k * ez  # far (out of reach): a steady pull, no overshoot
             if hand_velocities is not None and chain in hand_velocities:
-                err += dt * np.asarray(hand_velocities[chain], dtype=float)
-            b[r : r + 3] = err
+                vx, vy, vz = np.asarray(hand_velocities[chain], dtype=float).tolist()
+                ex, ey, ez = ex + dt * vx, ey + dt * vy, ez + dt * vz
+            b[r : r + 3] = (ex, ey, ez)
             w[r : r + 3] = self._sqrt_w["hand"]
         b[6:9] = min(cfg.torso_gain * dt, 1.0) * _rotation_error(self.R_world_torso0, R_wt)
         step = cfg.com_gain * dt * (self._com_goal() - com_xy)
@@ -610,12 +612,10 @@ class WholeBody:
                 self._sense[N_VARS : N_VARS + _N_EQ] = 0
         else:
             C[:_N_EQ] = A[11:17]
-            drift = 0.5 * b[11:17]  # a correction of the second sole's drift, bounded
-            norm_p, norm_r = math.sqrt(float(drift[:3] @ drift[:3])), math.sqrt(float(drift[3:] @ drift[3:]))
-            if norm_p > MAX_DRIFT_M:
-                drift[:3] *= MAX_DRIFT_M / norm_p
-            if norm_r > MAX_DRIFT_RAD:
-                drift[3:] *= MAX_DRIFT_RAD / norm_r
+            px, py, pz, rx, ry, rz = (0.5 * b[11:17]).tolist()  # the second sole's drift, corrected
+            kp = min(1.0, MAX_DRIFT_M / max(math.sqrt(px * px + py * py + pz * pz), 1e-300))
+            kr = min(1.0, MAX_DRIFT_RAD / max(math.sqrt(rx * rx + ry * ry + rz * rz), 1e-300))
+            drift = (kp * px, kp * py, kp * pz, kr * rx, kr * ry, kr * rz)
             lower[N_VARS : N_VARS + _N_EQ] = drift
             upper[N_VARS : N_VARS + _N_EQ] = drift
             if sense_changed:
@@ -650,7 +650,7 @@ class WholeBody:
         self.q = q_new
 
         com_next = com_xy + A[9:11] @ x
-        margin = float(np.min(normals @ com_next - offsets))
+        margin = float((normals @ com_next - offsets).min())
         if margin < 0:
             from naoteleop.geometry import signed_margin
 
@@ -706,9 +706,10 @@ class WholeBody:
     def _state_machine(self, request: str, com_xy: FloatArray) -> None:
         tol = self.config.shift_tolerance_m
         if self.phase in ("stand", "recenter"):
+            to_centre = (self._polygons["double"][3] - com_xy).tolist()
             if request in SIDES:
                 self.phase, self.target_side = "shift", request
-            elif self.phase == "recenter" and float(np.hypot(*(self._polygons["double"][3] - com_xy))) <= tol:
+            elif self.phase == "recenter" and math.hypot(*to_centre) <= tol:
                 self.phase = "stand"
         elif self.phase == "shift":
             assert self.target_side is not None
@@ -719,8 +720,9 @@ class WholeBody:
                     self.target_side = request
                 return
             _, normals, offsets, centre = self._polygons[self.target_side]
-            margin = float(np.min(normals @ com_xy - offsets))
-            near = float(np.hypot(*(centre - com_xy))) <= tol
+            margin = float((normals @ com_xy - offsets).min())
+            dx, dy = (centre - com_xy).tolist()
+            near = math.hypot(dx, dy) <= tol
             if margin >= self.config.shrink_m and near:
                 self.support, self.phase = self.target_side, "single"
                 self.swing_offset = np.zeros(3)
