@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from naoteleop.errors import FileFormatError, UnknownNameError
 from naoteleop.skeleton import OPENNI_JOINTS
 from naoteleop.sources import load
-from naoteleop.sources.bvh import load_bvh, name_side
+from naoteleop.sources.bvh import MAX_JOINTS, load_bvh, name_side, parse_bvh
 
 MOCAP = Path(__file__).resolve().parents[1] / "data" / "mocap"
 CLIPS = ("01_01.bvh", "131_01.bvh", "131_03.bvh")
@@ -35,8 +35,6 @@ def _frames_count(path: Path) -> int:
 @pytest.mark.parametrize("clip", CLIPS)
 def test_real_clip_loads_with_no_options(clip: str) -> None:
     path = MOCAP / clip
-    if not MOCAP.is_dir():
-        pytest.skip(f"shared mocap folder {MOCAP} is absent")
     m = load(path)
     assert len(m) == _frames_count(path)
     assert 1.2 <= m.standing_height() <= 2.1
@@ -57,8 +55,6 @@ def test_real_clip_loads_with_no_options(clip: str) -> None:
 
 
 def test_real_clips_two_naming_styles_map_to_the_same_anatomy() -> None:
-    if not MOCAP.is_dir():
-        pytest.skip(f"shared mocap folder {MOCAP} is absent")
     a = load(MOCAP / "01_01.bvh")
     b = load(MOCAP / "131_01.bvh")
     assert a.meta["mapping"]["left_elbow"] == ["LeftForeArm"]
@@ -74,8 +70,6 @@ def test_real_clips_two_naming_styles_map_to_the_same_anatomy() -> None:
 
 
 def test_units_override() -> None:
-    if not MOCAP.is_dir():
-        pytest.skip(f"shared mocap folder {MOCAP} is absent")
     auto = load(MOCAP / "131_03.bvh")
     cm = load(MOCAP / "131_03.bvh", units="cm")
     scaled = load(MOCAP / "131_03.bvh", scale=0.02)
@@ -652,3 +646,97 @@ def test_fuzz_numbers_load_or_raise(tmp_path: Path, edits: list[tuple[float, str
         a, b = spans[int(where * (len(spans) - 1))]
         text = text[:a] + value + text[b:]
     _assert_loads_or_names_the_file(tmp_path / "fuzzn.bvh", text)
+
+
+# --- Hostile files (issue 14): linear time in the joints, memory a small multiple of the file ------
+
+
+def _same_name_chain(n_joints: int) -> str:
+    """A chain of ``n_joints`` nested joints all called ``a`` (plus an End Site)."""
+    joint = "JOINT a\n{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+    return (
+        "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation"
+        " Xrotation Yrotation\n"
+        + joint * (n_joints - 1)
+        + "End Site\n{\nOFFSET 0 1 0\n}\n"
+        + "}\n" * n_joints
+        + "MOTION\nFrames: 1\nFrame Time: 0.01\n"
+        + " ".join(["0"] * (3 * n_joints + 3))
+        + "\n"
+    )
+
+
+def _same_name_star(n_children: int) -> str:
+    """A root with ``n_children`` children all called ``a``, each with an End Site."""
+    child = "JOINT a\n{\nOFFSET 1 0 0\nCHANNELS 1 Zrotation\nEnd Site\n{\nOFFSET 0 1 0\n}\n}\n"
+    return (
+        "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n"
+        + child * n_children
+        + "}\nMOTION\nFrames: 2\nFrame Time: 0.01\n"
+        + (" ".join(["0"] * (3 + n_children)) + "\n") * 2
+    )
+
+
+@pytest.mark.parametrize("shape", ["chain", "star"])
+def test_ten_thousand_joints_of_one_name(tmp_path: Path, shape: str) -> None:
+    """Distinct names for 10,000 nodes of one name, with the total name length linear in their
+    number (the old renaming appended one "_" per earlier copy: 50 million characters, 55 s);
+    the load fails with the hierarchy named, it does not hang."""
+    text = _same_name_chain(MAX_JOINTS - 1) if shape == "chain" else _same_name_star((MAX_JOINTS - 1) // 2)
+    p = _write(tmp_path, text, f"{shape}.bvh")
+    bvh = parse_bvh(p)
+    names = [j.name for j in bvh.joints]
+    assert len(names) in (MAX_JOINTS, MAX_JOINTS - 1) and len(set(names)) == len(names)
+    assert [n for n in names if not n.endswith("_end")][:3] == ["a", "a~2", "a~3"]
+    assert sum(len(n) for n in names) < 12 * len(names)
+    with pytest.raises(FileFormatError, match=rf"{shape}\.bvh: .*humanoid|{shape}\.bvh: .*(leg|arm|spine)"):
+        load(p)
+    with pytest.raises(FileFormatError, match=rf"line \d+: expected at most {MAX_JOINTS} joints"):
+        parse_bvh(_write(tmp_path, _same_name_chain(MAX_JOINTS + 1), "over.bvh"))
+
+
+def test_duplicate_names_keep_the_mapping(tmp_path: Path) -> None:
+    """Two joints with one name (as in the wild): the second becomes ``Name~2`` and the naming
+    rules read through the mark, so the clip maps as before."""
+    rig = make_rig("mixamo-cm-yup", n_frames=3)
+    clean = load(_write(tmp_path, rig.text, "clean.bvh"))
+    spine = "mixamorig:Spine"
+    assert f"JOINT {spine}\n" in rig.text and f"JOINT {spine}2\n" in rig.text
+    dup = rig.text.replace(f"JOINT {spine}2\n", f"JOINT {spine}\n")
+    m = load(_write(tmp_path, dup, "dup.bvh"))
+    renamed = {k: [n.replace(f"{spine}~2", f"{spine}2") for n in v] for k, v in m.meta["mapping"].items()}
+    assert renamed == clean.meta["mapping"]
+    np.testing.assert_allclose(m.positions, clean.positions, atol=1e-12)
+    assert name_side("mixamorig:LeftLeg~2") == "left" and name_side("Hand_R~3") == "right"
+
+
+def test_memory_is_a_small_multiple_of_the_file(tmp_path: Path) -> None:
+    """The MOTION section streams into one preallocated array: parsing a 2 MB clip peaks at about
+    the size of its (N, C) float64 array; loading it at a few times the file (a genuine 62 MB
+    BVH took 907 MB before, 15 times its size)."""
+    import tracemalloc
+
+    p = MOCAP / "01_01.bvh"
+    size = p.stat().st_size
+    tracemalloc.start()
+    try:
+        bvh = parse_bvh(p)
+        parse_peak = tracemalloc.get_traced_memory()[1]
+        del bvh
+        tracemalloc.reset_peak()
+        m = load(p)
+        load_peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(m) == _frames_count(p)
+    assert parse_peak < 1.5 * size, f"parse peak {parse_peak / size:.2f} x the file"
+    assert load_peak < 3.0 * size, f"load peak {load_peak / size:.2f} x the file"
+
+
+def test_frame_count_larger_than_the_file_can_hold(tmp_path: Path) -> None:
+    """``Frames: 10**12`` is not allocated: the array is bounded by the bytes left in the file,
+    and the count is reported as a truncation."""
+    text = _small_text()
+    big = re.sub(r"Frames:\s*\d+", "Frames: 1000000000000", text)
+    with pytest.raises(FileFormatError, match=r"expected 1000000000000 frames.*found 4"):
+        load(_write(tmp_path, big, "huge.bvh"))
