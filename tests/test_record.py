@@ -180,11 +180,10 @@ def test_killed_writer_leaves_readable_bag(tmp_path: Path) -> None:
     assert last >= 220, "writer did not get going"
 
     provisional = _yaml(path / "metadata.yaml")["rosbag2_bagfile_information"]  # written at the flushes
-    with pytest.raises(Exception):  # noqa: B017 - rosbags' reader needs the footer
-        from rosbags.highlevel import AnyReader
+    from rosbags.highlevel import AnyReader, AnyReaderError
 
-        with AnyReader([path]) as reader:
-            list(reader.messages())
+    with pytest.raises(AnyReaderError, match="magic"), AnyReader([path]) as reader:  # it needs the footer
+        list(reader.messages())
 
     rec = read_bag(path)
     assert not rec.complete
@@ -210,8 +209,6 @@ def test_killed_writer_leaves_readable_bag(tmp_path: Path) -> None:
     assert provisional["relative_file_paths"] == ["killed.mcap"]
 
     fixed = repair_bag(path, tmp_path / "repaired")
-    from rosbags.highlevel import AnyReader
-
     with AnyReader([fixed]) as reader:
         assert reader.message_count == len(scan_mcap(path)[0])
     again = read_bag(fixed)
@@ -311,7 +308,6 @@ def test_recorder_rejects_bad_input(tmp_path: Path) -> None:
 
 
 def test_motion_helper(written: tuple[Path, dict]) -> None:
-    pytest.importorskip("naoteleop.skeleton")
     path, run = written
     motion = read_bag(path).motion()
     assert tuple(motion.joint_names) == OPENNI_JOINTS
@@ -321,7 +317,6 @@ def test_motion_helper(written: tuple[Path, dict]) -> None:
 
 
 def test_motion_helper_fills_missing_joints(tmp_path: Path) -> None:
-    pytest.importorskip("naoteleop.skeleton")
     some = OPENNI_JOINTS[:5]
     with BagRecorder(tmp_path / "partial") as rec:
         for i in range(3):

@@ -3,6 +3,7 @@ null (never NaN) in JSON, the multi-run summary."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 from html.parser import HTMLParser
@@ -11,10 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("matplotlib")
-
 from naoteleop.report import compute_metrics, format_table, write_report, write_summary
 from naoteleop.runlog import RunLog
+
+# Only the tests that draw need matplotlib (the report extra); the metrics are plain numpy.
+needs_matplotlib = pytest.mark.skipif(
+    importlib.util.find_spec("matplotlib") is None, reason="matplotlib (naoteleop[report]) is not installed"
+)
 
 N = 200
 DT = 0.01
@@ -151,6 +155,7 @@ def report_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@needs_matplotlib
 def test_pngs_are_valid(report_dir: Path) -> None:
     pngs = sorted(report_dir.glob("*.png"))
     names = {p.name for p in pngs}
@@ -164,6 +169,7 @@ def test_pngs_are_valid(report_dir: Path) -> None:
         assert width >= 600 and height >= 300, png.name
 
 
+@needs_matplotlib
 def test_html_references_exactly_the_files(report_dir: Path) -> None:
     index = report_dir / "index.html"
     page = _parse(index)
@@ -184,6 +190,7 @@ def _no_nan_json(path: Path) -> dict:
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
+@needs_matplotlib
 def test_nan_becomes_null(tmp_path: Path) -> None:
     run = _run()
     run.reached["LLeg"][:] = np.nan  # never reached: undefined error
@@ -205,6 +212,7 @@ def test_nan_becomes_null(tmp_path: Path) -> None:
     assert "tick_time.png" not in (tmp_path / "index.html").read_text()  # ... and no link
 
 
+@needs_matplotlib
 def test_empty_run_report(tmp_path: Path) -> None:
     empty = _empty_run()
     index = write_report(empty, tmp_path)
@@ -212,6 +220,7 @@ def test_empty_run_report(tmp_path: Path) -> None:
     assert _no_nan_json(tmp_path / "metrics.json")["frames"] == 0
 
 
+@needs_matplotlib
 def test_summary(tmp_path: Path) -> None:
     runs = []
     for name, solver, gain in (("raise_right_arm-dq", "dq", 1.0), ("raise_right_arm-matrix", "matrix", 0.5)):

@@ -97,10 +97,47 @@ def test_fill_invalid_leading_and_never_valid() -> None:
 
 def test_standing_height_of_straight_body() -> None:
     m = Motion.from_joints(np.arange(5), _standing())
-    # independent: head-centre to ankle height of a straight stance = 0.896 of stature
-    expected = (1.62 - 0.07) / 0.896
-    assert m.standing_height() == pytest.approx(expected, rel=1e-3)
-    assert m.leg_length() == pytest.approx(0.83)
+    assert m.leg_length() == pytest.approx(0.83)  # 0.41 + 0.42, placed by hand
+
+
+# Drillis & Contini (1966): heights above the floor as fractions of stature H
+_DC_HEIGHTS = {"ankle": 0.039, "knee": 0.285, "hip": 0.530, "shoulder": 0.818, "chin": 0.870, "top": 1.0}
+
+
+def _anthropometric_body(stature: float, knee_bend: float) -> dict[str, np.ndarray]:
+    """A person of known ``stature`` [m] built from Drillis & Contini's segment heights (head
+    centre halfway between chin and the top of the head, OpenNI's neck between the shoulders),
+    with both knees bent by ``knee_bend`` [rad] (thigh and shank keep their lengths)."""
+    h = {k: f * stature for k, f in _DC_HEIGHTS.items()}
+    shank, thigh = h["knee"] - h["ankle"], h["hip"] - h["knee"]
+    a = knee_bend / 2  # the shank tilts forward by a, the thigh back by a
+    knee = np.array([shank * np.sin(a), 0.0, h["ankle"] + shank * np.cos(a)])
+    hip = knee + np.array([-thigh * np.sin(a), 0.0, thigh * np.cos(a)])
+    up = hip - np.array([0.0, 0.0, h["hip"]])  # the upper body, straight, moves with the hips
+
+    def at(y: float, z: float) -> tuple[float, float, float]:
+        return (float(up[0]), y, float(up[2] + z))
+
+    p = {}
+    for side, y in (("left", 0.09), ("right", -0.09)):
+        p[f"{side}_foot"] = (0.0, y, h["ankle"])
+        p[f"{side}_knee"] = (float(knee[0]), y, float(knee[2]))
+        p[f"{side}_hip"] = at(y, h["hip"])
+        p[f"{side}_shoulder"] = at(2 * y, h["shoulder"])
+        p[f"{side}_elbow"] = at(2 * y, h["shoulder"] - 0.3)
+        p[f"{side}_hand"] = at(2 * y, h["shoulder"] - 0.55)
+    p["neck"] = at(0.0, h["shoulder"])
+    p["head"] = at(0.0, 0.5 * (h["chin"] + h["top"]))
+    p["torso"] = at(0.0, 0.5 * (h["shoulder"] + h["hip"]))
+    return {k: np.tile(np.asarray(v, dtype=float), (3, 1)) for k, v in p.items()}
+
+
+@pytest.mark.parametrize("knee_bend", [0.0, 0.8])
+@pytest.mark.parametrize("stature", [1.55, 1.80])
+def test_standing_height_recovers_a_known_stature(stature: float, knee_bend: float) -> None:
+    """The estimate is the stature the body was built for, standing or crouching."""
+    m = Motion.from_joints(np.arange(3), _anthropometric_body(stature, knee_bend))
+    assert m.standing_height() == pytest.approx(stature, rel=1e-12)
 
 
 def test_face_forward_turns_person_to_x() -> None:
