@@ -81,6 +81,12 @@ def test_every_import_is_declared_where_it_is_used() -> None:
                     key = "backports.zstd" if name.startswith("backports") else top
                     imported.setdefault(key, set()).add(path.relative_to(ROOT).as_posix())
     undeclared = {}
+    # Debian's ROS 1 Python packages (the Makefile's APT_PACKAGES; not on PyPI): the ROS nodes'
+    # adapters alone import them, lazily, from .venv-ros
+    debian_ros = {"rospy", "roslib", "tf2_ros", "tf2_msgs", "geometry_msgs", "std_msgs", "sensor_msgs"}
+    debian_ros.add("visualization_msgs")
+    for module in debian_ros & set(imported):
+        assert imported.pop(module) <= {"naoteleop/ros/nodes.py", "naoteleop/ros/tools.py"}, module
     for module, where in imported.items():
         dists = dist_of.get(module.split(".")[0], []) if module != "backports.zstd" else ["backports-zstd"]
         if not any(d in core | extras for d in dists):

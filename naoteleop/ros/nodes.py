@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -210,7 +210,7 @@ def controller_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-speed", dest="max_speed", type=float, default=None, help="NAOqi fractionMaxSpeed cap"
     )
-    p.add_argument("--solver", choices=("dq", "matrix"), default=None)
+    p.add_argument("--solver", choices=("dq", "matrix", "wb"), default=None)
     p.add_argument("--preset", choices=("seed", "low"), default=None)
     p.add_argument("--gain", type=float, default=None, help="arm IK gain K [1/s]")
     p.add_argument("--damping", type=float, default=None, help="damping k of the dq solver [m]")
@@ -256,7 +256,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     from std_msgs.msg import String
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from naoteleop.controller import JOINT_NAMES, ControllerConfig
+    from naoteleop.controller import JOINT_NAMES, ControllerConfig, Solver
     from naoteleop.kinematics import quaternion_from_matrix
     from naoteleop.ros.live import LiveDriver, TargetGrouper, TickClock, robot_frames, target_frame
 
@@ -264,7 +264,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     opts = _options(rospy, controller_parser(), argv, CONTROLLER_DEFAULTS)
     fraction = 0.9 if opts["backend"] != "naoqi" else min(0.9, float(opts["max_speed"]))
     config = ControllerConfig(
-        solver=str(opts["solver"]),
+        solver=cast("Solver", str(opts["solver"])),  # ControllerConfig checks the name
         preset=str(opts["preset"]),
         gain=None if float(opts["gain"]) < 0 else float(opts["gain"]),
         damping=None if float(opts["damping"]) < 0 else float(opts["damping"]),
