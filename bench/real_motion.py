@@ -15,7 +15,8 @@ then each backend x solver runs :func:`controller.run` and we report:
   robot's ``lift_latency_s`` for each: from the person's ankle rising above 5 % of the leg length
   to the robot's swing sole 10 mm above the support sole (FK of the measured joints);
 * arm error against the reference [mm]: |gripper at the measured joints - reference closest
-  point of the tick's frame| over the tracking ticks, RMS and max of both arms (``ref``), the
+  point of the tick's frame| over the tracking ticks (the reference on every ``--ref-stride``-th
+  frame, default 3), RMS and max of both arms (``ref``), the
   controller's own tracking error (against its targets) and the ``imitation_error`` (raw targets);
 * ``jumps``: ticks where an arm's target moved more than 30 mm while the raw target moved less;
 * ``interventions`` (samples the safety layer changed) and the run's wall time.
@@ -95,7 +96,9 @@ def robot_lift_latencies(log: Any, lifts: list[tuple[float, float, str]]) -> lis
     return out
 
 
-def run_clip(clip: dict[str, Any], backends: list[str], solvers: list[str]) -> list[dict[str, Any]]:
+def run_clip(
+    clip: dict[str, Any], backends: list[str], solvers: list[str], ref_stride: int = 1
+) -> list[dict[str, Any]]:
     import reach_reference as ref
 
     from naoteleop import controller, retarget, sources
@@ -105,7 +108,10 @@ def run_clip(clip: dict[str, Any], backends: list[str], solvers: list[str]) -> l
     targets = retarget.retarget(motion)
     frame_times = np.asarray(motion.times) - float(motion.times[0])
     t0 = time.perf_counter()
-    reference = {c: ref.closest_reachable_series(c, targets.points[c]) for c in ARMS}
+    sampled = {c: targets.points[c].copy() for c in ARMS}
+    for c in ARMS:
+        sampled[c][np.arange(len(frame_times)) % ref_stride != 0] = np.nan  # reference on every k-th frame
+    reference = {c: ref.closest_reachable_series(c, sampled[c]) for c in ARMS}
     ref_s = time.perf_counter() - t0
     lifts = person_lifts(motion, targets)
     rows = []
@@ -118,7 +124,8 @@ def run_clip(clip: dict[str, Any], backends: list[str], solvers: list[str]) -> l
             err_ref, jumps, own = [], 0, []
             for c in ARMS:
                 tracking = np.all(np.isfinite(log.targets[c]), axis=1)
-                e = np.linalg.norm(log.reached[c] - reference[c][fi], axis=1)[tracking]
+                has_ref = tracking & np.all(np.isfinite(reference[c][fi]), axis=1)
+                e = np.linalg.norm(log.reached[c] - reference[c][fi], axis=1)[has_ref]
                 err_ref.append(e)
                 own_e = np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking]
                 own.append(own_e)
@@ -210,6 +217,7 @@ def main() -> None:
     parser.add_argument("--backends", nargs="*", default=["kinematic", "mujoco"])
     parser.add_argument("--solvers", nargs="*", default=None)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--ref-stride", type=int, default=3, help="reference on every k-th frame")
     args = parser.parse_args()
     index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
     clips = [c for c in index if not args.clips or c["name"] in args.clips]
@@ -217,7 +225,7 @@ def main() -> None:
     t0 = time.perf_counter()
     jobs = max(1, min(args.jobs, 2))
     with ProcessPoolExecutor(jobs) as pool:
-        futures = [pool.submit(run_clip, c, args.backends, solvers) for c in clips]
+        futures = [pool.submit(run_clip, c, args.backends, solvers, args.ref_stride) for c in clips]
         rows = [r for f in futures for r in f.result()]
     tuning = [r for r in rows if not r["held_out"]]
     held = [r for r in rows if r["held_out"]]

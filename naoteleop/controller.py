@@ -42,9 +42,10 @@ import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao, safety, wholebody
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
+from naoteleop.filters import Flag
 from naoteleop.nao import FloatArray
 from naoteleop.reach import ArmReach
-from naoteleop.retarget import Retargeter, TargetFrame
+from naoteleop.retarget import Retargeter, TargetFrame, retarget
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.runlog import RunLog
 from naoteleop.skeleton import Motion
@@ -432,12 +433,16 @@ class Controller:
 
     def ready_posture(self, frame: TargetFrame) -> FloatArray:
         """(J,) the posture to take before tracking starts: the arms solved for ``frame``'s
-        targets (offline IK from the current command), the legs as they are."""
+        closest reachable points (the tracking's own search, from the current command), the legs
+        as they are."""
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
-            self.reach_q[chain] = q[idx].copy()
+            # the same closest-point search as tracking: the first tick finds the arm on its target
+            target = np.asarray(frame.points[chain], dtype=float)
+            point, q[idx] = self.reach.closest(chain, target)
+            self.reach.point[chain] = point
+            self.reach.raw[chain] = target.copy()
         return q
 
     def move_toward(self, goal: FloatArray, state: RobotState) -> tuple[FloatArray, TickInfo]:
@@ -516,6 +521,8 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
     realtime = opts.realtime or not robot.simulated
     dt = config.dt
+    skipped = continuous_start(motion)
+    motion = motion[skipped:]  # the ready phase reaches the first frame of the continuous motion
     times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
     n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
     controller: Controller | None = None
@@ -641,15 +648,36 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             for chain, e in raw_error.items()
             if e
         },
+        "skipped_leading_frames": skipped,
         "dt": dt,
     }
     return log
 
 
+def continuous_start(motion: Motion, window_s: float = 1.0) -> int:
+    """Index of the first frame of the clip's continuous motion: 0, or, where the frames right
+    after the first ones jump faster than a body moves (a T-pose calibration frame at the start of
+    a mocap file, say, as :class:`~naoteleop.filters.JointGuard` sees it), the frame at which the
+    guard accepts the motion again. The run starts there: the ready phase reaches that posture
+    and tracking starts without a jump flag."""
+    times = np.asarray(motion.times, dtype=float)
+    n = max(int(np.searchsorted(times, times[0] + window_s)), 2)
+    if len(motion) < 2:
+        return 0
+    flags = retarget(motion[:n], filter=None).flags
+    first = np.nonzero(flags & int(Flag.JUMP))[0]
+    if len(first) == 0 or first[0] > 3:  # only a jump right after the start
+        return 0
+    k = int(first[0])
+    while k < len(flags) and flags[k] & int(Flag.JUMP | Flag.HELD):
+        k += 1
+    return k if k < len(motion) else 0
+
+
 def fall_reason(state: RobotState) -> str | None:
     """Why ``state`` is a fall (the backend's verdict, a tilt past :data:`FALL_TILT_DEG`, the torso
     below :data:`FALL_TORSO_HEIGHT_M`), or None if the robot stands."""
-    tilt = math.degrees(math.hypot(state.torso_angle_x, state.torso_angle_y))
+    tilt = state.tilt_deg
     if math.isfinite(tilt) and tilt > FALL_TILT_DEG:
         return f"torso tilted {tilt:.0f} deg (more than {FALL_TILT_DEG:.0f})"
     height = state.extra.get("torso_height_m")
@@ -678,7 +706,7 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
         "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
-        "fell_at_s", "fall_reason",
+        "fell_at_s", "fall_reason", "skipped_leading_frames",
     )  # fmt: skip
     return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
 

@@ -12,12 +12,14 @@ target, also from the table's nearest postures to the target, and keeps the clos
 warm one unless another is closer by more than ``switch_margin_m``, so that equal branches do not
 alternate). A change of the closest point that the person's target did not make (a branch
 flip: the point moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at
-``max_speed_m_s`` toward the new point (and never more than ``max_step_m`` per frame beyond what
-the raw target moved), never a jump, and the frame is marked ``limited`` (the controller then
+``max_speed_m_s`` toward the new point (and never more than ``max_step_m`` in a frame where the
+raw target moved less), never a jump, and the frame is marked ``limited`` (the controller then
 feeds no velocity forward from it).
 
-Solutions come from :func:`naoteleop.ik.solve` (dq, clamped at the limits); the table from
-batched modified-DH forward kinematics of :mod:`naoteleop.kinematics`' chain data.
+Solutions come from :func:`closest_from`, a projected Levenberg-Marquardt search of the closest
+point within the joint limits (the IK control laws converge slowly along the workspace boundary,
+where a target beyond it puts them); the table from batched modified-DH forward kinematics of
+:mod:`naoteleop.kinematics`' chain data.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from functools import cache
 
 import numpy as np
 
-from naoteleop import ik, kinematics, nao
+from naoteleop import kinematics, nao
 from naoteleop.nao import FloatArray
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
@@ -69,6 +71,58 @@ def workspace_table(chain: str) -> tuple[FloatArray, FloatArray]:
     return q, batched_positions(chain, q)
 
 
+def position_jacobian(chain: str, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(effector position (3,), its (3, n) Jacobian) in the torso frame from one FK pass."""
+    frames = kinematics.joint_frames(chain, q)
+    p = frames[-1, :3, 3]
+    J = np.cross(frames[:-1, :3, 2], p - frames[:-1, :3, 3]).T
+    return p, J
+
+
+def closest_from(
+    chain: str, target: FloatArray, q0: FloatArray, iterations: int = 15, tolerance_m: float = 1e-5
+) -> tuple[FloatArray, FloatArray, float]:
+    """(q (n,), position (3,), distance [m]) of a local minimum of |p(q) - target| within the
+    joint limits, from ``q0``: projected Levenberg-Marquardt (joints at a limit that the gradient
+    pushes past it are held; steps are clipped into the limits and kept only if they bring the
+    effector closer; the damping grows on a rejected step and shrinks on an accepted one)."""
+    lower, upper = nao.limits(chain)
+    q = np.clip(np.asarray(q0, dtype=float), lower, upper)
+    p, J = position_jacobian(chain, q)
+    r = p - target
+    cost = float(r @ r)
+    lam = 1e-4
+    for _ in range(iterations):
+        if cost <= tolerance_m * tolerance_m:
+            break
+        g = J.T @ r
+        free = ~(((q <= lower + 1e-9) & (g > 0)) | ((q >= upper - 1e-9) & (g < 0)))
+        if not free.any():
+            break
+        Jf = J[:, free]
+        step = np.zeros_like(q)
+        improved = False
+        for _ in range(6):
+            A = Jf.T @ Jf + lam * np.eye(int(free.sum()))
+            step[free] = -np.linalg.solve(A, Jf.T @ r)
+            q_new = np.clip(q + step, lower, upper)
+            p_new, J_new = position_jacobian(chain, q_new)
+            r_new = p_new - target
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                improved = True
+                break
+            lam *= 8.0
+        if not improved:
+            break
+        converged = cost - cost_new < 1e-14
+        q, p, J, r, cost = q_new, p_new, J_new, r_new, cost_new
+        lam = max(lam / 4.0, 1e-7)
+        if converged:
+            break
+    return q, p, math.sqrt(cost)
+
+
 @dataclass
 class ArmReach:
     """Per-arm state of the closest-reachable-point search (see the module docstring).
@@ -80,42 +134,44 @@ class ArmReach:
         switch_margin_m: another solution replaces the warm one if closer by more than this [m].
         jump_tolerance_m: the point may move this much more than the raw target per frame [m].
         max_speed_m_s: the speed at which a branch flip is followed [m/s].
-        max_step_m: nor does the point move more than this in a frame, unless the raw target
-            moved more [m].
+        max_step_m: nor does the point move more than this in a frame where the raw target
+            moved less [m].
     """
 
     q: dict[str, FloatArray]
-    tolerance_m: float = 5e-4
+    tolerance_m: float = 1e-4
     candidates: int = 3
-    switch_margin_m: float = 1e-3
+    switch_margin_m: float = 2e-4
     jump_tolerance_m: float = 0.01
-    max_speed_m_s: float = 1.0
-    max_step_m: float = 0.025
-    iterations: int = 15
+    max_speed_m_s: float = 2.5
+    max_step_m: float = 0.029
+    iterations: int = 20
     point: dict[str, FloatArray] = field(default_factory=dict)  # the last output point
     raw: dict[str, FloatArray] = field(default_factory=dict)  # the last raw target
     time: float = -math.inf
 
     def closest(self, chain: str, target: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(position (3,), posture (5,)) closest to ``target`` found from the warm start and the
-        table's nearest postures; updates the warm start."""
-        best = ik.solve(
-            chain, target, q0=self.q[chain], method="dq", tolerance_m=self.tolerance_m,
-            max_iterations=self.iterations, restarts=0,
-        )  # fmt: skip
-        if best.error_m > self.tolerance_m:
+        """(position (3,), posture (5,)) closest to ``target`` found from the warm start and, unless
+        that reaches it, from the table's nearest postures in other basins; updates the warm
+        start."""
+        q_best, x_best, d_best = closest_from(chain, target, self.q[chain], self.iterations)
+        if d_best > self.tolerance_m:
             q_table, x_table = workspace_table(chain)
-            d = np.einsum("ij,ij->i", x_table - target, x_table - target)
-            near = np.argpartition(d, self.candidates)[: self.candidates]
-            for i in near:
-                result = ik.solve(
-                    chain, target, q0=q_table[i], method="dq", tolerance_m=self.tolerance_m,
-                    max_iterations=2 * self.iterations, restarts=0,
-                )  # fmt: skip
-                if result.error_m < best.error_m - self.switch_margin_m:
-                    best = result
-        self.q[chain] = best.q
-        return best.position, best.q
+            d = np.sqrt(np.einsum("ij,ij->i", x_table - target, x_table - target))
+            order = np.argsort(d)[: 8 * self.candidates]  # the nearest table postures first
+            tried: list[FloatArray] = []
+            for i in order:
+                if len(tried) == self.candidates:
+                    break
+                q0 = q_table[i]
+                if any(float(np.max(np.abs(q0 - q))) < 0.3 for q in (q_best, *tried)):
+                    continue  # the same basin as one already solved
+                tried.append(q0)
+                q, x, dist = closest_from(chain, target, q0, 2 * self.iterations)
+                if dist < d_best - self.switch_margin_m:
+                    q_best, x_best, d_best = q, x, dist
+        self.q[chain] = q_best
+        return x_best, q_best
 
     def update(self, t: float, targets: dict[str, FloatArray]) -> tuple[dict[str, FloatArray], bool]:
         """The arms' points for a frame at ``t`` [s] of raw ``targets`` {chain: (3,)}, and whether
@@ -131,7 +187,8 @@ class ArmReach:
                 moved = float(np.linalg.norm(point - previous))
                 raw_moved = float(np.linalg.norm(raw - self.raw[chain]))
                 allowed = raw_moved + max(self.jump_tolerance_m, self.max_speed_m_s * dt)
-                allowed = min(allowed, max(raw_moved, self.max_step_m))
+                if raw_moved < self.max_step_m:  # a step the person did not make stays small
+                    allowed = min(allowed, self.max_step_m)
                 if moved > allowed:
                     point = previous + (point - previous) * (allowed / moved)
                     limited = True

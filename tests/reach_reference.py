@@ -4,7 +4,7 @@ Neither IK solver of naoteleop is used: the gripper position comes from the NaoH
 (:mod:`urdf_reference`, vectorised here), the search is a dense offline grid over the five arm
 joints (the 16 x 16 x 12 x 12 x 5 = 184 320 postures inside the URDF's limits) and the best
 grid postures are refined by ``scipy.optimize.least_squares`` (trust-region reflective, bounds
-= the URDF limits) from several starts: the grid's 4 closest distinct postures (0.4 rad apart) to the point.
+= the URDF limits) from several starts: the grid's 6 closest distinct postures (0.4 rad apart) to the point.
 The closest reachable point of a target ``p`` is then the refined position nearest to ``p``.
 """
 
@@ -18,7 +18,7 @@ import urdf_reference as urdf
 
 GRIPPER = {"LArm": "l_gripper", "RArm": "r_gripper"}
 GRID = (16, 16, 12, 12, 5)
-STARTS = 4
+STARTS = 6
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from naoteleop import cli
+from naoteleop import cli, controller
+from naoteleop.sources import load
 
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT / "data" / "corpus"
+ARMS = ("LArm", "RArm")
 
 
 def test_forced_fall_exits_3_with_fell_true(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -42,3 +45,55 @@ def test_corpus_index_matches_the_files() -> None:
     assert any(c["held_out"] for c in index)
     for clip in index:
         assert (CORPUS / clip["file"]).is_file(), clip["file"]
+
+
+FAST_EXCERPTS = (("mixamo_tpose_131_03", 0.0, 4.0), ("mixamo_arm_swings", 1.0, 2.5))
+
+
+def test_arm_targets_match_the_independent_reference() -> None:
+    """Fast real motion (a T-pose start, then arms raised; straight arms swung at 1.5 Hz), fed
+    frame by frame through the controller's retargeting and reachable-target search: every frame's
+    arm target against the closest reachable point of the independent reference (URDF kinematics,
+    a dense joint grid refined by scipy's least_squares from several starts): within 5 mm on at
+    least 99 % of the arm-frames (and within 30 mm on all), and no step of more than 30 mm where
+    the raw target moved less. A target the reference did not find counts as correct only if it
+    is at least as close to the raw target and the controller's posture reaches it by the URDF's
+    kinematics."""
+    import reach_reference as reference
+
+    good_frames, all_frames, unreachable = 0, 0, 0
+    for clip, start_s, end_s in FAST_EXCERPTS:
+        motion = load(CORPUS / f"{clip}.bvh")
+        keep = (motion.times >= start_s) & (motion.times < end_s)
+        first = int(np.argmax(keep))
+        motion = motion[first : first + int(keep.sum())]
+        ctl = controller.Controller(controller.ControllerConfig(), {}, has_imu=False)
+        ctl.ready_posture(ctl.retargeter.update(motion.frame(0)))
+        ctl.retargeter.reset()
+        ours: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
+        postures: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
+        raw: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
+        for frame in motion.frames():
+            targets = ctl.retargeter.update(frame)
+            ctl.observe(frame.time, targets)
+            assert ctl.frame is not None
+            for c in ARMS:
+                ours[c].append(ctl.frame.points[c].copy())
+                postures[c].append(ctl.reach.q[c].copy())
+                raw[c].append(targets.points[c].copy())
+        for c in ARMS:
+            P, R = np.array(ours[c]), np.array(raw[c])
+            ref = reference.closest_reachable_series(c, R)
+            unreachable += int(np.sum(np.linalg.norm(R - ref, axis=1) > 0.005))
+            error = np.linalg.norm(P - ref, axis=1)
+            reached = np.linalg.norm(reference.gripper_positions(c, np.array(postures[c])) - P, axis=1) < 1e-6
+            closer = np.linalg.norm(P - R, axis=1) <= np.linalg.norm(ref - R, axis=1)
+            good = (error < 0.005) | (reached & closer)
+            assert np.all(error[~good] < 0.03), (clip, c, np.nonzero(~good)[0], error[~good])
+            good_frames += int(np.sum(good))
+            all_frames += len(good)
+            step = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            raw_step = np.linalg.norm(np.diff(R, axis=0), axis=1)
+            assert not np.any((step > 0.03) & (raw_step < 0.03)), (clip, c)
+    assert good_frames >= 0.99 * all_frames, (good_frames, all_frames)
+    assert unreachable > 20  # the clips do leave the workspace: the search is exercised
