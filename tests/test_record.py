@@ -328,6 +328,22 @@ def test_motion_helper_fills_missing_joints(tmp_path: Path) -> None:
     np.testing.assert_array_equal(motion.positions[2, cols], np.full((5, 3), 2.0))
 
 
+def test_each_message_is_one_frame(tmp_path: Path) -> None:
+    """Frames whose joint sets do not overlap stay apart: a naoteleop message is a frame even when
+    no joint repeats (openni_tracker's one-joint messages are grouped, see test_bag_source)."""
+    halves = (OPENNI_JOINTS[:7], OPENNI_JOINTS[7:])
+    with BagRecorder(tmp_path / "halves", start_ns=START_NS) as rec:
+        for i in range(6):
+            names = halves[i % 2]
+            rec.write_skeleton(i * 0.01, names, np.full((len(names), 3), float(i)))
+    sk = read_bag(tmp_path / "halves").skeleton
+    np.testing.assert_allclose(sk.times, np.arange(6) * 0.01, rtol=0, atol=1e-9)
+    for i in range(6):
+        want = np.isin(OPENNI_JOINTS, halves[i % 2])
+        np.testing.assert_array_equal(sk.valid[i], want)
+        assert np.all(sk.positions[i][want] == float(i))
+
+
 def test_reads_foreign_zstd_bag(tmp_path: Path) -> None:
     """A bag from another recorder (rosbags directly, zstd-compressed chunks, no naoteleop meta
     topic, robot frames mixed into /tf, an unrelated topic)."""
