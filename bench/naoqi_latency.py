@@ -21,6 +21,8 @@ import subprocess
 import sys
 import time
 
+import figures  # bench/figures.py: --write
+
 from naoteleop.robots.naoqi import NaoqiRobot
 from naoteleop.robots.virtual_nao import VirtualNao
 
@@ -161,12 +163,38 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--serve-only", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help="write bench/results/naoqi_latency.{json,md} (for the READMEs: make figures)",
+    )
     args = parser.parse_args(argv)
+    started = figures.now()
     if args.serve_only:
         return serve_and_report()
     if args.count < 1 or args.rate <= 0:
         parser.error("--count must be >= 1 and --rate > 0")
     result = run(args.count, args.rate, args.server_process)
+    if args.write:
+        r = result
+        rows = [
+            ("command -> `setAngles` handler [ms]", f"{r['wire_latency_median_ms']:.2f}",
+             f"{r['wire_latency_p99_ms']:.2f}", f"{r['wire_latency_max_ms']:.2f}"),
+            ("`NaoqiRobot.command()` call [us]", f"{r['command_call_median_us']:.0f}",
+             f"{r['command_call_p99_us']:.0f}", ""),
+            ("`NaoqiRobot.read()` call [us]", f"{r['read_call_median_us']:.0f}",
+             f"{r['read_call_p99_us']:.0f}", ""),
+        ]  # fmt: skip
+        where = "the virtual NAO in a child process" if r["server_process"] else "the virtual NAO in-process"
+        note = (
+            f"NAOqi backend on loopback ({where}), {r['commands']} commands at {r['rate_hz']:g} Hz:"
+            f" {r['received']} received, {r['coalesced']} coalesced, {r['limit_violations']} limit"
+            " violations (goal: p99 < 2 ms)."
+        )
+        figures.write(
+            "naoqi_latency", result, note + "\n\n" + figures.table(("", "median", "p99", "max"), rows),
+            started=started,
+        )  # fmt: skip
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -15,6 +15,8 @@ import statistics
 import time
 from pathlib import Path
 
+import figures  # bench/figures.py: --write
+
 from naoteleop.retarget import Retargeter, retarget
 from naoteleop.sources import SYNTHETIC_MOTIONS, load, synthetic
 
@@ -26,7 +28,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=7)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--no-filter", action="store_true", help="retarget without the One-Euro filter")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help="write bench/results/retarget.{json,md} (for the READMEs: make figures)",
+    )
     args = parser.parse_args()
+    started = figures.now()
     clips = {}
     if MOCAP.is_dir():
         for path in sorted(MOCAP.glob("*.bvh")):
@@ -62,6 +70,17 @@ def main() -> None:
         "filter": not args.no_filter,
         "runs": args.runs,
     }
+    if args.write:
+        rows = [(name, r["frames"], f"{r['frames_per_s']:,.0f}") for name, r in results.items()]
+        rows.append((f"streaming `Retargeter.update`, {summary['streaming_clip']}", "", f"{stream:,.0f}"))
+        note = (
+            f"Retargeting, median of {args.runs} runs{'' if summary['filter'] else ' (no filter)'}:"
+            " batch `retarget()` per clip (target >= 10,000 frames/s), then the streaming path."
+        )
+        figures.write(
+            "retarget", summary, note + "\n\n" + figures.table(("motion", "frames", "frames/s"), rows),
+            started=started,
+        )  # fmt: skip
     if args.json:
         print(json.dumps(summary, indent=2))
         return

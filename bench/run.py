@@ -17,6 +17,7 @@ import sys
 import time
 from collections.abc import Callable
 
+import figures  # bench/figures.py: --write
 import numpy as np
 
 from naoteleop import ik, kinematics, nao
@@ -97,8 +98,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=20000, help="steps per case (default 20000)")
     parser.add_argument("--blocks", type=int, default=20, help="interleaved blocks (default 20)")
     parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help="write bench/results/ik_step.{json,md} (for the READMEs: make figures)",
+    )
     args = parser.parse_args(argv)
+    started = figures.now()
     result = measure(args.steps, args.blocks)
+    if args.write:
+        rows = [
+            (chain, f"{r['peer_us']:.2f}", f"{r['dq_us']:.2f}", f"{r['dq_over_peer']:.2f}",
+             f"{r['matrix_us']:.2f}", f"{r['matrix_over_peer']:.2f}")
+            for chain, r in result["chains"].items()  # type: ignore[attr-defined]
+        ]  # fmt: skip
+        header = (
+            "chain",
+            "DQRobotics [us]",
+            "dq [us]",
+            "dq / DQRobotics",
+            "matrix [us]",
+            "matrix / DQRobotics",
+        )
+        note = (
+            f"One IK control step, median of {result['blocks']} interleaved blocks"
+            f" ({result['steps_per_case']} steps per case)."
+        )
+        figures.write("ik_step", result, note + "\n\n" + figures.table(header, rows), started=started)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0

@@ -17,6 +17,7 @@ import json
 import statistics
 import time
 
+import figures  # bench/figures.py: --write
 import numpy as np
 
 
@@ -71,11 +72,33 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="simulated seconds per repeat")
     parser.add_argument("--solver", default="dq", choices=("dq", "matrix"))
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help="write bench/results/sim.{json,md} (for the READMEs: make figures)",
+    )
     args = parser.parse_args()
+    started = figures.now()
     runs = [run_once(args.solver, args.seconds) for _ in range(args.repeats)]
     medians = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
     medians["repeats"] = args.repeats
     medians["solver"] = args.solver  # type: ignore[assignment]
+    if args.write:
+        m = medians
+        rows = [
+            ("per 10 ms tick, median / mean [us]", f"{m['tick_median_us']:.0f} / {m['tick_mean_us']:.0f}"),
+            ("balancer update [us]", f"{m['balance_us']:.0f}"),
+            ("advance: 5 physics steps [us]", f"{m['advance_us']:.0f}"),
+            ("read [us]", f"{m['read_us']:.0f}"),
+            ("real-time factor: wall clock / CPU time / median tick",
+             f"{m['real_time_factor']:.1f} / {m['real_time_factor_cpu']:.1f}"
+             f" / {m['real_time_factor_median_tick']:.1f}"),
+        ]  # fmt: skip
+        note = (
+            f"The MuJoCo NAO with the balancer in the loop (right-leg raise, {args.solver}),"
+            f" {args.seconds:g} s simulated, median of {args.repeats} repeats."
+        )
+        figures.write("sim", medians, note + "\n\n" + figures.table(("", "value"), rows), started=started)
     if args.json:
         print(json.dumps(medians))
         return
