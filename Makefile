@@ -15,7 +15,7 @@ ROS_VENV := .venv-ros
 ROS_STAMP := $(ROS_VENV)/.installed
 ROS_PINS := numpy scipy dqrobotics mujoco qi rosbags
 
-.PHONY: install apt demo test lint bench figures clean
+.PHONY: install apt demo test lint bench figures render clean
 
 install: apt $(STAMP) $(ROS_STAMP)
 
@@ -59,8 +59,19 @@ test: lint
 bench: install
 	$(PY) bench/run.py
 
-# Copy bench/results/*.md (written by the bench scripts' --write) into the READMEs' bench regions.
+# Regenerate every figure of README.md and bench/README.md (15-30 minutes on 2 shared cores): each
+# bench script with --write (bench/results/NAME.{json,md}), the demo's table, the headline figures,
+# then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
+# Add a script here as `name.py` (run with --write); `make render` only copies the tables.
+BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py
 figures: install
+	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done
+	$(PY) bench/demo_table.py --run --write
+	$(PY) bench/overview.py
+	$(PY) bench/render.py
+
+render: install
 	$(PY) bench/render.py
 
 clean:
