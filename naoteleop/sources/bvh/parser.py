@@ -287,7 +287,8 @@ def _parse_stream(stream: TextIO, path: str, size: int) -> BvhData:
         raise FileFormatError(f"{path}: line {lines.number}: expected 'MOTION', found the end of the file")
     n_channels = sum(len(j.channels) for j in joints)
 
-    def header(label: str) -> tuple[str, int]:
+    def header(label: str, what: str, convert: type[int] | type[float]) -> tuple[float, int]:
+        """The value after ``label`` on the next non-blank line, and that line's number."""
         while (line := lines.next()) is not None and not line.strip():
             pass
         if line is None:
@@ -297,24 +298,17 @@ def _parse_stream(stream: TextIO, path: str, size: int) -> BvhData:
         text = line.strip()
         if not text.lower().replace(" ", "").startswith(label.lower().replace(" ", "")):
             raise FileFormatError(f"{path}: line {lines.number}: expected '{label} ...', found {text[:40]!r}")
-        return text.split(":", 1)[1].strip() if ":" in text else "", lines.number
+        value = text.split(":", 1)[1].strip() if ":" in text else ""
+        try:
+            return convert(value), lines.number
+        except ValueError:
+            raise FileFormatError(f"{path}: line {lines.number}: expected {what}, found {value!r}") from None
 
-    frames_text, frames_line = header("Frames:")
-    try:
-        n_frames = int(frames_text)
-    except ValueError:
-        raise FileFormatError(
-            f"{path}: line {frames_line}: expected a frame count, found {frames_text!r}"
-        ) from None
+    count, frames_line = header("Frames:", "a frame count", int)
+    n_frames = int(count)
     if n_frames < 1:
         raise FileFormatError(f"{path}: line {frames_line}: expected at least 1 frame, found {n_frames}")
-    time_text, time_line = header("Frame Time:")
-    try:
-        frame_time = float(time_text)
-    except ValueError:
-        raise FileFormatError(
-            f"{path}: line {time_line}: expected a frame time, found {time_text!r}"
-        ) from None
+    frame_time, time_line = header("Frame Time:", "a frame time", float)
     if not (np.isfinite(frame_time) and 1e-6 < frame_time < 10.0):
         raise FileFormatError(
             f"{path}: line {time_line}: expected a frame time in (1e-6, 10) s, found {frame_time}"
