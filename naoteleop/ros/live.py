@@ -390,7 +390,7 @@ class LiveDriver:
         q = ctl.q.copy()
         for chain in ARM_CHAINS:
             idx = ctl.slices[chain]
-            result = ik.solve(chain, frame.points[chain], q0=ctl.q[idx], method=ctl.config.solver, restarts=0)
+            result = ik.solve(chain, frame.points[chain], q0=ctl.q[idx], method=ctl.ik_method, restarts=0)
             q[idx] = result.q
             ctl.reach_q[chain] = result.q.copy()
         return q

@@ -197,6 +197,14 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
 }
 
 
+def _solver(value: object) -> Any:
+    """The ``solver`` option checked against :data:`naoteleop.controller.SOLVERS`."""
+    from naoteleop.controller import check_solver
+
+    check_solver(str(value))
+    return str(value)
+
+
 def controller_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="nao_controller",
@@ -210,7 +218,7 @@ def controller_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-speed", dest="max_speed", type=float, default=None, help="NAOqi fractionMaxSpeed cap"
     )
-    p.add_argument("--solver", choices=("dq", "matrix"), default=None)
+    p.add_argument("--solver", choices=("dq", "matrix", "wb"), default=None)
     p.add_argument("--preset", choices=("seed", "low"), default=None)
     p.add_argument("--gain", type=float, default=None, help="arm IK gain K [1/s]")
     p.add_argument("--damping", type=float, default=None, help="damping k of the dq solver [m]")
@@ -264,7 +272,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     opts = _options(rospy, controller_parser(), argv, CONTROLLER_DEFAULTS)
     fraction = 0.9 if opts["backend"] != "naoqi" else min(0.9, float(opts["max_speed"]))
     config = ControllerConfig(
-        solver=str(opts["solver"]),
+        solver=_solver(opts["solver"]),
         preset=str(opts["preset"]),
         gain=None if float(opts["gain"]) < 0 else float(opts["gain"]),
         damping=None if float(opts["damping"]) < 0 else float(opts["damping"]),
