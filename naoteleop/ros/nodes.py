@@ -15,7 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -197,14 +197,6 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
 }
 
 
-def _solver(value: object) -> Any:
-    """The ``solver`` option checked against :data:`naoteleop.controller.SOLVERS`."""
-    from naoteleop.controller import check_solver
-
-    check_solver(str(value))
-    return str(value)
-
-
 def controller_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="nao_controller",
@@ -264,7 +256,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     from std_msgs.msg import String
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from naoteleop.controller import JOINT_NAMES, ControllerConfig
+    from naoteleop.controller import JOINT_NAMES, ControllerConfig, Solver
     from naoteleop.kinematics import quaternion_from_matrix
     from naoteleop.ros.live import LiveDriver, TargetGrouper, TickClock, robot_frames, target_frame
 
@@ -272,7 +264,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     opts = _options(rospy, controller_parser(), argv, CONTROLLER_DEFAULTS)
     fraction = 0.9 if opts["backend"] != "naoqi" else min(0.9, float(opts["max_speed"]))
     config = ControllerConfig(
-        solver=_solver(opts["solver"]),
+        solver=cast("Solver", str(opts["solver"])),  # ControllerConfig checks the name
         preset=str(opts["preset"]),
         gain=None if float(opts["gain"]) < 0 else float(opts["gain"]),
         damping=None if float(opts["damping"]) < 0 else float(opts["damping"]),
