@@ -45,9 +45,9 @@ def rows(summary: dict[str, Any]) -> list[tuple[str, ...]]:
     for run in summary["runs"]:
         m = run["metrics"]
         motion = run["name"].split("/")[0]
-        gains = f"{m.get('solver', '?')}, K = {m.get('gain', float('nan')):g}"
-        if m.get("damping") is not None:
-            gains += f", lambda = {m['damping']:g}"
+        gains = f"{m.get('solver', '?')}, K = {m.get('gain', float('nan')):g} /s"
+        if m.get("damping"):  # the dq solver's damping k; the others have none
+            gains += f", k = {m['damping']:g} m"
         errors = [
             f"{_mm(m['chains'][c].get('rms_error_m'))} / {_mm(m['chains'][c].get('max_error_m'))}"
             if c in m.get("chains", {})
