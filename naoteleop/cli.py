@@ -44,6 +44,17 @@ def _add_common_run_options(
     )
     p.add_argument("--damping", type=float, default=None, metavar="k", help="damping k of the dq solver [m]")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder for metrics.json and plots")
+    _add_view_option(p)
+
+
+def _add_view_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--view",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve a live 3-D view of the run at http://127.0.0.1:PORT (another host only when "
+        "named; needs naoteleop[view])",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +120,26 @@ def build_parser() -> argparse.ArgumentParser:
     p_demo.add_argument(
         "--backend", default="mujoco", choices=("kinematic", "mujoco"), help="robot (default: mujoco)"
     )
+    _add_view_option(p_demo)
+
+    p_view = sub.add_parser(
+        "view",
+        help="play a finished run back in the browser (time slider, play/pause)",
+        description="Serve a 3-D view of a finished run: a run folder (its view.npz, written by run, "
+        "replay, demo and experiment) or a bag written by `naoteleop run --record`.",
+    )
+    p_view.add_argument("path", type=Path, metavar="RUN_DIR_OR_BAG")
+    p_view.add_argument(
+        "--serve",
+        default="8080",
+        metavar="[HOST:]PORT",
+        help="where to serve (default: 8080 on 127.0.0.1; another host only when named)",
+    )
+    p_view.add_argument("--start", type=float, default=0.0, metavar="S", help="first slider position [s]")
+    p_view.add_argument(
+        "--for", dest="serve_for", type=float, default=None, metavar="S",
+        help="stop serving after S seconds (default: until Ctrl-C)",
+    )  # fmt: skip
 
     p_virtual = sub.add_parser(
         "virtual-nao",
@@ -210,14 +241,36 @@ def _robot(args: argparse.Namespace) -> Any:
     return make_robot(args.backend)
 
 
+def _live_view(args: argparse.Namespace, label: str) -> Any:
+    """The :class:`naoteleop.view.server.LiveView` that ``--view`` asks for (kept in ``args`` so
+    that the runs of one command share it), or None."""
+    spec = getattr(args, "view", None)
+    if spec is None:
+        return None
+    live = getattr(args, "live_view", None)
+    if live is None:
+        from naoteleop import view
+        from naoteleop.view.server import LiveView
+
+        host, port = view.parse_address(spec)
+        live = LiveView(host, port, label=label)
+        args.live_view = live
+        where = "" if view.is_loopback(host) else " (reachable from other machines)"
+        print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
+    return live
+
+
 def teleoperate(
     motion: Any, args: argparse.Namespace, out: Path, label: str, record: Path | None = None
 ) -> Any:
-    """Run ``motion`` with the options of ``args`` and write the report in ``out``; returns the
-    :class:`~naoteleop.runlog.RunLog` with its metrics set."""
+    """Run ``motion`` with the options of ``args`` and write the report in ``out`` (and the
+    view's recording, ``out/view.npz``); returns the :class:`~naoteleop.runlog.RunLog` with its
+    metrics set."""
     from naoteleop import controller, report
+    from naoteleop.view.capture import Recorder, chained
 
     config = _controller_config(args)
+    live = _live_view(args, label)
     robot = _robot(args)  # first: a refused connection must not leave an empty bag behind
     recorder = None
     if record is not None:
@@ -228,9 +281,15 @@ def teleoperate(
         except BaseException:
             robot.close()
             raise
+    viewed = Recorder(robot)
+    if live is not None:
+        live.attach(robot, label)
     try:
         options = controller.RunOptions(
-            realtime=args.realtime, progress=_progress_printer(label, not args.quiet), recorder=recorder
+            realtime=args.realtime,
+            progress=_progress_printer(label, not args.quiet),
+            recorder=recorder,
+            on_tick=chained(viewed, live),
         )
         log = controller.run(motion, robot, config, options)
     finally:
@@ -239,6 +298,7 @@ def teleoperate(
     log.metrics = controller.run_metrics(log)
     log.meta["title"] = label
     report.write_report(log, out)
+    viewed.save(out, {"title": label, "backend": log.meta.get("backend"), "source": motion.source})
     return log
 
 
@@ -296,9 +356,11 @@ def _run_demo(args: argparse.Namespace) -> int:
         run_args = argparse.Namespace(
             solver=solver, gain=None, damping=None, preset=preset_name, rate=100.0, realtime=False,
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
-            max_speed=0.3, quiet=True, backend=args.backend,
+            max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
+            live_view=getattr(args, "live_view", None),
         )  # fmt: skip
         log = teleoperate(sources.synthetic(motion_name), run_args, args.out / name, name)
+        args.live_view = getattr(run_args, "live_view", None)
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
     for motion_name, logs in motion_runs.items():  # the seed's comparison figures, per motion
@@ -343,6 +405,29 @@ def _run_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_view(args: argparse.Namespace) -> int:
+    from naoteleop import view
+    from naoteleop.view import capture
+    from naoteleop.view.server import Player
+
+    host, port = view.parse_address(args.serve)
+    snapshots, meta = capture.load(args.path)
+    label = str(meta.get("title") or args.path.name)
+    player = Player(snapshots, label, host, port, start_s=args.start)
+    where = "" if view.is_loopback(host) else " (reachable from other machines)"
+    print(
+        f"view: {player.url}{where} ({len(snapshots)} frames, {snapshots[-1].t:.1f} s); Ctrl-C stops",
+        flush=True,
+    )
+    try:
+        deadline = None if args.serve_for is None else time.monotonic() + args.serve_for
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        player.close()
+    return 0
+
+
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
@@ -356,6 +441,7 @@ COMMANDS = {
     "demo": _run_demo,
     "experiment": _run_experiment,
     "virtual-nao": _run_virtual_nao,
+    "view": _run_view,
 }
 
 
@@ -370,6 +456,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"naoteleop {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        live = getattr(args, "live_view", None)
+        if live is not None:
+            live.close()
 
 
 if __name__ == "__main__":

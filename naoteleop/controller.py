@@ -413,6 +413,9 @@ class RunOptions:
         stop_ease_s: at most this long easing to the safe posture at the end [s].
         progress: a callback (done, total) called about 10 times a second, or None.
         recorder: a :class:`naoteleop.record.BagRecorder` or None.
+        on_tick: called after each tick with a :class:`TickEvent` (on the control thread: it must
+            return at once and copy what it keeps; :mod:`naoteleop.view` takes a snapshot at a
+            capped rate), or None.
     """
 
     realtime: bool = False
@@ -421,6 +424,28 @@ class RunOptions:
     stop_ease_s: float = 6.0
     progress: Callable[[int, int], None] | None = None
     recorder: Any = None
+    on_tick: Callable[[TickEvent], None] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TickEvent:
+    """One tick as :attr:`RunOptions.on_tick` sees it: references, not copies (read, do not keep).
+
+    Attributes:
+        t: run time [s]; tick_us: the tick's compute time [us].
+        controller, info, state: the controller, what the tick decided, the state read after it.
+        measured: (J,) measured angles, :data:`JOINT_NAMES` order [rad].
+        motion, frame_index: the clip and the index of the freshest frame not later than ``t``.
+    """
+
+    t: float
+    tick_us: float
+    controller: Controller
+    info: TickInfo
+    state: RobotState
+    measured: FloatArray
+    motion: Motion
+    frame_index: int
 
 
 NAN3 = np.full(3, np.nan)
@@ -504,6 +529,8 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
                     raw_error[chain].append(
                         float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
                     )
+            if opts.on_tick is not None:
+                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, last))
             if opts.recorder is not None:
                 _record_tick(opts.recorder, t, motion, last if new_frame else None, info, command, measured)
             if opts.progress is not None and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1):
