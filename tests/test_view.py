@@ -39,7 +39,8 @@ def test_capsules_join_the_joint_origins_of_the_kinematic_model() -> None:
     """Each capsule runs from its frame's origin to the next joint origin (or effector) at any
     posture: compare with joint_frames/fk_matrix directly."""
     rng = np.random.default_rng(3)
-    for chain in nao.ALL_CHAINS:
+    assert not [s for s in scene.link_shapes() if s.chain == "Head"]  # the head is a sphere
+    for chain in nao.CHAINS:
         lower, upper = nao.limits(chain)
         q = rng.uniform(lower, upper)
         frames = kinematics.joint_frames(chain, q)
@@ -52,12 +53,14 @@ def test_capsules_join_the_joint_origins_of_the_kinematic_model() -> None:
         # the last capsule ends at the effector (gripper, sole, head)
         last = max(ends, key=lambda s: s.frame)
         tip = frames[last.frame][:3, :3] @ last.end + frames[last.frame][:3, 3]
-        if chain != "Head":
-            np.testing.assert_allclose(tip, kinematics.fk_matrix(chain, q)[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(tip, kinematics.fk_matrix(chain, q)[:3, 3], atol=1e-9)
     arm = [s for s in scene.link_shapes() if s.chain == "LArm"]
     lengths = sorted(round(s.length, 5) for s in arm)
     upper_arm = np.hypot(nao.UPPER_ARM_LENGTH, nao.ELBOW_OFFSET_Y)
-    assert lengths == sorted(round(v, 5) for v in (upper_arm, nao.LOWER_ARM_LENGTH, np.hypot(nao.HAND_OFFSET_X, nao.HAND_OFFSET_Z_LEFT)))
+    assert lengths == sorted(
+        round(v, 5)
+        for v in (upper_arm, nao.LOWER_ARM_LENGTH, np.hypot(nao.HAND_OFFSET_X, nao.HAND_OFFSET_Z_LEFT))
+    )
 
 
 def test_kinematic_robot_stands_with_the_support_sole_flat_on_the_floor() -> None:
@@ -75,8 +78,11 @@ def test_scene_targets_errors_and_balance_in_the_world() -> None:
     q = np.array([angles[n] for n in nao.joint_names("LArm")])
     hand = kinematics.fk_matrix("LArm", q)[:3, 3]
     snap = stand_snapshot(
-        targets={"LArm": hand + [0.0, 0.0, 0.03], "RArm": kinematics.fk_matrix("RArm", [angles[n] for n in nao.joint_names("RArm")])[:3, 3]},
-        raw_targets={"LArm": hand + [0.0, 0.05, 0.03]},
+        targets={
+            "LArm": hand + np.array([0.0, 0.0, 0.03]),
+            "RArm": kinematics.fk_matrix("RArm", [angles[n] for n in nao.joint_names("RArm")])[:3, 3],
+        },
+        raw_targets={"LArm": hand + np.array([0.0, 0.05, 0.03])},
     )
     s = scene.build_scene(snap)
     assert s.errors_m["LArm"] == pytest.approx(0.03, abs=1e-9)
@@ -127,10 +133,10 @@ def test_recording_round_trip_and_bad_files(tmp_path: Path) -> None:
         np.testing.assert_allclose(a.polygon, b.polygon[: len(a.polygon)], atol=1e-6)
     assert set(back[0].targets) == {"LArm"}
     (tmp_path / "empty").mkdir()
-    with pytest.raises(FileFormatError, match="view.npz"):
+    with pytest.raises(FileFormatError, match=r"view\.npz"):
         capture.load(tmp_path / "empty")
     path.write_bytes(b"not a zip")
-    with pytest.raises(FileFormatError, match="view.npz"):
+    with pytest.raises(FileFormatError, match=r"view\.npz"):
         capture.load(path)
 
 
@@ -144,15 +150,11 @@ def test_core_and_cli_import_no_viser_and_a_missing_extra_says_what_to_install()
     assert out.stdout.strip() == "False", out.stderr
     blocked = (
         "import sys\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name == 'viser' or name.startswith('viser.'):\n"
-        "            raise ImportError('No module named viser')\n"
-        "sys.meta_path.insert(0, Block())\n"
+        "sys.modules['viser'] = None  # as if not installed: import fails, find_spec says None\n"
         "from naoteleop.cli import main\n"
         "sys.exit(main(['run', '--source', 'synthetic:stand', '--view', '0', '--quiet']))\n"
     )
     out = subprocess.run([sys.executable, "-c", blocked], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0
-    assert "pip install naoteleop[view]" in out.stderr
+    assert "pip install 'naoteleop[view]'" in out.stderr

@@ -34,7 +34,7 @@ def parse_address(spec: str) -> tuple[str, int]:
     except ValueError:
         raise InvalidInputError(f"--view {spec!r}: expected PORT or HOST:PORT (e.g. 8080)") from None
     if not 0 <= port <= 65535:
-        raise InvalidInputError(f"--view {spec!r}: port must be in 0..65535")
+        raise InvalidInputError(f"--view {spec!r}: PORT must be in 0..65535")
     return host, port
 
 

@@ -57,7 +57,7 @@ def viser_module() -> Any:
         import viser
     except ImportError as err:
         raise DependencyMissingError(
-            f"the browser view needs viser ({err}): pip install naoteleop[view]"
+            f"the browser view needs viser ({err}): pip install 'naoteleop[view]'"
         ) from err
     return viser
 
