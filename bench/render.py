@@ -42,8 +42,12 @@ def render(text: str, results: Path = RESULTS) -> tuple[str, list[str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--check", action="store_true", help="report stale or missing regions, change nothing")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--check", action="store_true", help="report stale or missing regions, change nothing"
+    )
     args = parser.parse_args(argv)
     status = 0
     for document in DOCUMENTS:
@@ -52,7 +56,10 @@ def main(argv: list[str] | None = None) -> int:
         old = document.read_text()
         new, missing = render(old)
         for name in missing:
-            print(f"{document.relative_to(ROOT)}: no bench/results/{name}.md (run its bench script with --write)")
+            print(
+                f"{document.relative_to(ROOT)}: no bench/results/{name}.md "
+                "(run its bench script with --write)"
+            )
             status = 1
         if new != old:
             if args.check:
