@@ -51,7 +51,7 @@ class Browser:
     """One headless Chromium with one page; use as a context manager.
 
     Attributes:
-        requests: every URL the page asked for (HTTP requests and WebSockets), in order.
+        requests: every URL the page and its workers asked for (HTTP requests and WebSockets).
     """
 
     def __init__(self, width: int = 1000, height: int = 700, timeout_s: float = 30.0) -> None:
@@ -69,6 +69,7 @@ class Browser:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         self._id = 0
+        self._loaded = False
         try:
             port = self._devtools_port()
             page = self._page_socket(port)
@@ -76,6 +77,9 @@ class Browser:
             self.call("Network.enable")
             self.call("Page.enable")
             self.call("Runtime.enable")
+            self.call(
+                "Target.setAutoAttach", {"autoAttach": True, "waitForDebuggerOnStart": True, "flatten": True}
+            )
             self.call(
                 "Emulation.setDeviceMetricsOverride",
                 {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
@@ -106,9 +110,23 @@ class Browser:
             time.sleep(0.05)
         raise BackendError("chromium has no page to drive")
 
+    def _send(self, method: str, params: dict[str, Any] | None = None, session: str | None = None) -> int:
+        self._id += 1
+        message: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
+        if session is not None:
+            message["sessionId"] = session
+        self._ws.send(json.dumps(message))
+        return self._id
+
     def _event(self, message: dict[str, Any]) -> None:
         method = message.get("method")
         params = message.get("params", {})
+        if method == "Page.loadEventFired":
+            self._loaded = True
+        elif method == "Target.attachedToTarget":  # a worker (viser's websocket lives in one)
+            session = str(params["sessionId"])
+            self._send("Network.enable", session=session)
+            self._send("Runtime.runIfWaitingForDebugger", session=session)
         if method == "Network.requestWillBeSent":
             self.requests.append(str(params["request"]["url"]))
         elif method == "Network.webSocketCreated":
@@ -118,16 +136,14 @@ class Browser:
 
     def call(self, method: str, params: dict[str, Any] | None = None) -> dict[str, Any]:
         """Send one DevTools command and return its result (events seen meanwhile are logged)."""
-        self._id += 1
-        mine = self._id
-        self._ws.send(json.dumps({"id": mine, "method": method, "params": params or {}}))
+        mine = self._send(method, params)
         deadline = time.monotonic() + self.timeout_s
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise BackendError(f"chromium: no answer to {method}")
             message = json.loads(self._ws.recv(timeout=left))
-            if message.get("id") == mine:
+            if message.get("id") == mine and "sessionId" not in message:
                 if "error" in message:
                     raise BackendError(f"chromium: {method}: {message['error']}")
                 return dict(message.get("result", {}))
@@ -137,11 +153,20 @@ class Browser:
         """Let ``seconds`` pass while logging the page's events."""
         deadline = time.monotonic() + seconds
         while (left := deadline - time.monotonic()) > 0:
-            with contextlib.suppress(TimeoutError):
+            try:
                 self._event(json.loads(self._ws.recv(timeout=left)))
+            except TimeoutError:
+                break
 
-    def open(self, url: str, settle_s: float = 3.0) -> None:
+    def open(self, url: str, settle_s: float = 1.0) -> None:
+        """Navigate to ``url`` and wait for its load event, then ``settle_s`` more."""
+        self._loaded = False
         self.call("Page.navigate", {"url": url})
+        deadline = time.monotonic() + self.timeout_s
+        while not self._loaded:
+            if time.monotonic() > deadline:
+                raise BackendError(f"chromium: {url} did not load")
+            self.pump(0.1)
         self.pump(settle_s)
 
     def evaluate(self, expression: str) -> Any:
@@ -149,7 +174,19 @@ class Browser:
         return result.get("result", {}).get("value")
 
     def screenshot(self, path: Path | str | None = None) -> bytes:
-        """A PNG of the page (written to ``path`` if given)."""
+        """A PNG of the page (written to ``path`` if given).
+
+        A page that draws only on change (viser when nothing moves) makes no new frame, and
+        Chromium would wait long for one: a one-pixel change of the page's outline asks for it."""
+        self.call(
+            "Runtime.evaluate",
+            {
+                "expression": "(() => { const s = document.documentElement.style;"
+                " s.outline = s.outline ? '' : '1px solid transparent';"
+                " return new Promise(r => requestAnimationFrame(() => r(true))); })()",
+                "awaitPromise": True,
+            },
+        )
         png = base64.b64decode(self.call("Page.captureScreenshot", {"format": "png"})["data"])
         if path is not None:
             Path(path).write_bytes(png)

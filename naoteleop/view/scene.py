@@ -38,7 +38,7 @@ TORSO_BOX: tuple[tuple[float, float, float], tuple[float, float, float]] = (
 )
 HEAD_RADIUS_M = 0.055
 FOOT_THICKNESS_M = 0.015
-PERSON_OFFSET_Y_M = -0.4
+PERSON_OFFSET_Y_M = -0.5
 """The person's figure stands this far along the robot's y axis (on its right) [m]."""
 
 BONES: tuple[tuple[str, str], ...] = (

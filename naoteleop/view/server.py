@@ -123,6 +123,7 @@ class SceneDrawer:
         scene = server.scene
         server.gui.configure_theme(show_logo=False, show_share_button=False, control_width="medium")
         scene.set_up_direction("+z")
+        scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost much in software GL
         server.initial_camera.position = (0.95, -1.05, 0.6)
         server.initial_camera.look_at = (0.0, -0.17, 0.2)
         scene.add_grid("/floor", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, plane="xy")
@@ -394,12 +395,15 @@ class Player:
         gui = self.server.gui
         t0, t1 = float(self.times[0]), float(self.times[-1])
         step = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 0.1
-        self.slider = gui.add_slider("time [s]", min=t0, max=max(t1, t0 + step), step=step, initial_value=t0)
+        start = min(max(start_s, t0), t1)
+        self.slider = gui.add_slider(
+            "time [s]", min=t0, max=max(t1, t0 + step), step=step, initial_value=start
+        )
         self.playing = gui.add_checkbox("play", False)
         self._lock = threading.Lock()
         self.index = -1
         self.slider.on_update(lambda _: self.show_time(float(self.slider.value)))
-        self.show_time(min(max(start_s, t0), t1))
+        self.show_time(start)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._play, name="naoteleop-player", daemon=True)
         self._thread.start()
