@@ -57,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         new, missing = render(old)
         for name in missing:
             print(
-                f"{document.relative_to(ROOT)}: no bench/results/{name}.md "
-                "(run its bench script with --write)"
+                f"{document.relative_to(ROOT)}: no bench/results/{name}.md"
+                " (run its bench script with --write)"
             )
             status = 1
         if new != old:

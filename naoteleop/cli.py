@@ -23,7 +23,8 @@ EXPERIMENTS_HELP = (
     "run through the whole pipeline: right-arm-raise, left-arm-raise, both-arms, ..."
 )
 DEMO_MOTIONS: tuple[str, ...] = ("right-arm-raise", "both-arms", "left-leg-raise")
-DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq")
+SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb")  # naoteleop.controller.SOLVERS (not imported here)
+DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq", "wb")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
 
@@ -66,7 +67,13 @@ def _add_common_run_options(
         choices=backends,
         help="robot to drive (default: kinematic)",
     )
-    p.add_argument("--solver", default="dq", choices=("dq", "matrix"), help="IK method (default: dq)")
+    p.add_argument(
+        "--solver",
+        default="dq",
+        choices=SOLVERS,
+        help="the seed's per-limb IK dq or matrix (with the static balance), or the whole-body QP wb "
+        "(default: dq)",
+    )
     p.add_argument(
         "--gain",
         type=_non_negative_float,
@@ -150,8 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_demo = sub.add_parser(
         "demo",
-        help="the embedded default: the seed's three experiments with both solvers and gain sets",
-        description="Run right-arm-raise, both-arms and left-leg-raise with the matrix and dq solvers "
+        help="the embedded default: the seed's three experiments with the three solvers and two gain sets",
+        description="Run right-arm-raise, both-arms and left-leg-raise with the matrix, dq and wb solvers "
         "at the seed and low gain sets on the MuJoCo NAO; write one report per run and a summary.",
     )
     p_demo.add_argument("--out", type=Path, default=Path("out/demo"), metavar="DIR", help="default: out/demo")
@@ -178,6 +185,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--for", dest="serve_for", type=float, default=None, metavar="S",
         help="stop serving after S seconds (default: until Ctrl-C)",
     )  # fmt: skip
+
+    p_export = sub.add_parser(
+        "export-tf",
+        help="write a motion as an openni_tracker tf bag (for rosbag play into the ROS graph)",
+        description="Write the skeleton of a BVH file, a bag or synthetic:NAME as openni_tracker "
+        "publishes it (children head_1 ... right_foot_1 in openni_depth_frame, one tf message per "
+        "joint, at the clip's frame times): a ROS 1 bag if OUT ends in .bag, else a ROS 2 MCAP bag.",
+    )
+    p_export.add_argument("source", metavar="SOURCE", help="a BVH file, a bag or synthetic:NAME")
+    p_export.add_argument(
+        "bag_out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a new folder (ROS 2 MCAP)"
+    )
+    p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
+    p_export.add_argument(
+        "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
+    )
+    p_export.add_argument(
+        "--camera-height", type=float, default=1.0, metavar="M", help="camera above the floor [m] (default 1)"
+    )
 
     p_virtual = sub.add_parser(
         "virtual-nao",
@@ -365,18 +391,11 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
-    from naoteleop import record, sources
-    from naoteleop.errors import FileFormatError
-    from naoteleop.skeleton import OPENNI_JOINTS
+    from naoteleop import sources
 
-    try:  # a bag naoteleop recorded: its own reader also reads one cut short by a killed run
-        recording = record.read_bag(args.bag)
-    except FileFormatError:
-        recording = None
-    if recording is not None and any(n in OPENNI_JOINTS for n in recording.skeleton.joint_names):
-        motion = recording.motion()
-    else:  # any other openni_tracker bag (ROS 1 or 2, user suffixes): the bag source
-        motion = sources.open_source(args.bag)
+    # one reader for every bag (naoteleop's own, cut short by a killed run or not, and any other
+    # openni_tracker bag, ROS 1 or 2): sources.load -> sources.bag -> sources.openni_tf
+    motion = sources.open_source(args.bag)
     label = f"replay-{args.bag.stem}"
     out = args.out if args.out is not None else Path("out") / label
     metrics = teleoperate(motion, args, out, label).metrics
@@ -406,13 +425,29 @@ def _run_demo(args: argparse.Namespace) -> int:
         args.live_view = getattr(run_args, "live_view", None)
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
+    figures = []
     for motion_name, logs in motion_runs.items():  # the seed's comparison figures, per motion
-        report.write_summary([(n, lg.metrics) for n, lg in logs], args.out / motion_name, logs=logs)
+        report.write_summary(
+            [(n, lg.metrics) for n, lg in logs],
+            args.out / motion_name,
+            logs=logs,
+            title=f"{motion_name}: {len(logs)} runs compared",
+        )
+        chain = report.moving_chain(logs[0][1])
+        if chain is not None:
+            figures.append(
+                (
+                    f"{motion_name}/compare_{chain}.png",
+                    f"{motion_name}: {chain} of every run against the reference",
+                )
+            )
     links = [
         (f"{m}: its {len(lg)} runs compared (seed-style figures)", f"{m}/index.html")
         for m, lg in motion_runs.items()
     ]
-    index = report.write_summary(runs, args.out, links=links)
+    index = report.write_summary(
+        runs, args.out, links=links, title="naoteleop demo: the seed's three experiments", figures=figures
+    )
     print()
     print(report.format_table(runs))
     print(f"\n{len(runs)} runs in {time.perf_counter() - started:.0f} s; report: {index}")
@@ -471,6 +506,21 @@ def _run_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_export_tf(args: argparse.Namespace) -> int:
+    from naoteleop import sources
+    from naoteleop.sources.bag import write_tf_bag
+
+    out = Path(args.bag_out)
+    if out.exists():
+        raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
+    motion = sources.open_source(args.source)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    distance, height = args.camera_distance, args.camera_height
+    write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)
+    print(f"{out}: {len(motion)} frames, {motion.duration:.2f} s, user {args.user}, openni_depth_frame")
+    return 0
+
+
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
@@ -485,6 +535,7 @@ COMMANDS = {
     "experiment": _run_experiment,
     "virtual-nao": _run_virtual_nao,
     "view": _run_view,
+    "export-tf": _run_export_tf,
 }
 
 
@@ -516,6 +567,8 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("view", "the browser view"))
     if args.command == "view" and _is_bag(args.path):
         needs.append(("bag", "reading a ROS bag"))
+    if args.command == "export-tf":
+        needs.append(("bag", "writing a ROS bag"))
     return needs
 
 

@@ -36,11 +36,11 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao
+from naoteleop import balance, ik, kinematics, nao, safety, wholebody
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
@@ -52,19 +52,31 @@ ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
+Solver = Literal["dq", "matrix", "wb"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb")
+"""The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
+legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
+
 PRESETS: dict[str, dict[str, tuple[float, float]]] = {
-    # name: {solver: (gain K [1/s], damping k [m])}
-    "seed": {"dq": (10.0, 0.01), "matrix": (10.0, 0.0)},
-    "low": {"dq": (3.0, 0.01), "matrix": (3.0, 0.0)},
+    # name: {solver: (gain K [1/s], damping k [m])}; wb's damping is its QP's own (not k)
+    "seed": {"dq": (10.0, 0.01), "matrix": (10.0, 0.0), "wb": (10.0, 0.0)},
+    "low": {"dq": (3.0, 0.01), "matrix": (3.0, 0.0), "wb": (3.0, 0.0)},
 }
 """The seed's gain sets, K = 10 /s and a low-gain K = 3 /s (see the module docstring on k)."""
+
+
+def check_solver(solver: str) -> None:
+    """Raise :class:`UnknownNameError` unless ``solver`` is one of :data:`SOLVERS`."""
+    if solver not in SOLVERS:
+        raise UnknownNameError("solver", solver, SOLVERS)
+
 
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
 
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
-    ik.check_solver(solver)
+    check_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
     return PRESETS[name][solver]
@@ -75,21 +87,21 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"`` or ``"matrix"``.
+        solver: ``"dq"``, ``"matrix"`` or ``"wb"`` (see :data:`SOLVERS`).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
         rate_hz: control rate [Hz].
         feed_forward: feed the targets' velocity forward (eq. 2.33's term the seed set to zero).
         balance: run the static balance on the legs (else the legs follow their targets by IK,
-            HipYawPitch held).
+            HipYawPitch held). The ``wb`` solver always keeps its CoM constraint.
         velocity_fraction: commands move each joint at most this fraction of its speed limit.
         loss_timeout_s: hold the posture this long without a valid frame, then ease to safety.
         ease_speed_rad_s: joint speed used when easing to the safe posture [rad/s].
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
     """
 
-    solver: str = "dq"
+    solver: Solver = "dq"
     gain: float | None = None
     damping: float | None = None
     preset: str = "seed"
@@ -102,7 +114,7 @@ class ControllerConfig:
     mirror: bool = False
 
     def __post_init__(self) -> None:
-        ik.check_solver(self.solver)
+        check_solver(self.solver)
         preset(self.preset, self.solver)
         for name in ("rate_hz", "velocity_fraction", "loss_timeout_s", "ease_speed_rad_s"):
             value = getattr(self, name)
@@ -154,10 +166,8 @@ class Controller:
         self.config = config
         self.has_imu = has_imu
         self.gain, self.damping = config.gains
-        self.lower = np.array([nao.JOINTS[n].lower for n in JOINT_NAMES])
-        self.upper = np.array([nao.JOINTS[n].upper for n in JOINT_NAMES])
-        self.max_step = np.array([nao.JOINTS[n].velocity for n in JOINT_NAMES]) * config.velocity_fraction
-        self.max_step *= config.dt
+        self.safety = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
+        self.lower, self.upper = self.safety.lower, self.safety.upper
         self.index = {n: i for i, n in enumerate(JOINT_NAMES)}
         self.slices = {
             c: np.array([self.index[n] for n in nao.joint_names(c)]) for c in (*ARM_CHAINS, *LEG_CHAINS)
@@ -168,14 +178,25 @@ class Controller:
         self.q = np.clip(start, self.lower, self.upper)
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
+        self.wholebody: wholebody.WholeBody | None = None
+        # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
+        self.ik_method: ik.Method = "dq" if config.solver == "wb" else config.solver
+        if config.solver == "wb":
+            self.wholebody = wholebody.WholeBody(
+                self.q,
+                wholebody.WholeBodyConfig(
+                    dt=config.dt, velocity_fraction=config.velocity_fraction, hand_gain=self.gain
+                ),
+            )
         self.balancer = (
-            balance.Balancer(config.solver, config.dt, gain=None, damping=None) if config.balance else None
+            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
+            if config.balance and self.wholebody is None
+            else None
         )
         if self.balancer is not None:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
-        self.interventions = 0  # joint samples the safety layer had to change (NaN, limit, speed)
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
@@ -247,7 +268,10 @@ class Controller:
             )
         elif previous is None and len(fresh) < len(nao.CHAINS) and not any(c in fresh for c in ARM_CHAINS):
             return  # nothing to move yet: wait for the arms
-        frame = self.reachable(frame)
+        if self.wholebody is None:
+            frame = self.reachable(frame)
+        else:  # the QP finds the closest feasible motion itself
+            self.raw_points = dict(frame.points)
         if previous is not None and 0.0 < frame.time - previous.time < 0.25:
             dt_frame = frame.time - previous.time
             self.frame_period = dt_frame
@@ -279,6 +303,10 @@ class Controller:
                 if self.frame is None
                 else {**{c: self.frame.points[c] for c in ARM_CHAINS}, **self.leg_targets(self.frame)}
             )
+            if self.wholebody is not None:
+                info = TickInfo(mode=mode, targets=targets, support="double")
+                self._whole_body(info, "double", None, None, None, posture=desired)
+                return self.q.copy(), info
         else:
             frame = self.frame
             mode = "track" if lost_for <= 1.5 * self.frame_period + cfg.dt else "hold"
@@ -286,29 +314,65 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                hand_velocities[chain] = v
+                if self.wholebody is not None:
+                    continue
                 desired[idx] = ik.step(
-                    chain, self.q[idx], goal, cfg.solver, gain=self.gain, damping=self.damping,
+                    chain, self.q[idx], goal, self.ik_method, gain=self.gain, damping=self.damping,
                     dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
                 )  # fmt: skip
             requested = frame.support
             swing_offset = self._swing_offset(frame)
+            if self.wholebody is not None:
+                info = TickInfo(mode=mode, targets=targets, support="double")
+                self._whole_body(
+                    info, requested, swing_offset,
+                    {c: targets[c] for c in ARM_CHAINS},
+                    hand_velocities if cfg.feed_forward else None,
+                )  # fmt: skip
+                return self.q.copy(), info
             if self.balancer is None:
                 hip = float(self.q[self.index["LHipYawPitch"]])
                 for chain in LEG_CHAINS:
                     idx = self.slices[chain]
                     desired[idx] = ik.step(
-                        chain, self.q[idx], targets[chain], cfg.solver, gain=self.gain,
+                        chain, self.q[idx], targets[chain], self.ik_method, gain=self.gain,
                         damping=self.damping, dt=cfg.dt, fixed={nao.joint_names(chain)[0]: hip},
                     )  # fmt: skip
         info = TickInfo(mode=mode, targets=targets, support="double")
         self._balance(desired, info, state, measured, requested, swing_offset)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
+
+    def _whole_body(
+        self,
+        info: TickInfo,
+        requested: str,
+        swing_offset: FloatArray | None,
+        hand_targets: Mapping[str, FloatArray] | None,
+        hand_velocities: Mapping[str, FloatArray] | None,
+        posture: FloatArray | None = None,
+    ) -> None:
+        """The ``wb`` solver for all joints: one QP step, then the safety layer; its support, CoM,
+        polygon and sole targets go into ``info``. ``posture`` (24,) = this tick's joint goal
+        (easing, getting ready) instead of the hands' targets."""
+        assert self.wholebody is not None
+        out = self.wholebody.step(
+            self.q, hand_targets, hand_velocities, requested, swing_offset,
+            posture_weight=None if posture is None else 1.0, posture=posture,
+        )  # fmt: skip
+        info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
+        info.com_margin_m = out.com_margin_m
+        if info.targets:
+            for side, chain in (("left", "LLeg"), ("right", "RLeg")):
+                info.targets[chain] = out.sole_targets[side]
+        self.q = self.safe_command(out.q)
 
     def _balance(
         self,
@@ -323,10 +387,8 @@ class Controller:
         CoM, polygon and sole targets into ``info``."""
         if self.balancer is None:
             return
-        tilt: tuple[float | None, float | None] = (None, None)
-        if self.has_imu and math.isfinite(state.torso_angle_x) and math.isfinite(state.torso_angle_y):
-            tilt = (state.torso_angle_x, state.torso_angle_y)  # a NaN reading: none this tick
-        out = self.balancer.update(measured, requested, swing_offset, *tilt)
+        tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
+        out = self.balancer.update(measured, requested, swing_offset, *(tilt or (None, None)))
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -359,12 +421,12 @@ class Controller:
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
-        q = np.where(np.isfinite(desired), desired, self.q)
-        q = self.q + np.clip(q - self.q, -self.max_step, self.max_step)
-        q = np.clip(q, self.lower, self.upper)
-        q[self.index["RHipYawPitch"]] = q[self.index["LHipYawPitch"]]
-        self.interventions += int(np.sum(np.abs(q - desired) > 1e-12) + np.sum(~np.isfinite(desired)))
-        return np.asarray(q)
+        return self.safety.clip(desired, self.q)
+
+    @property
+    def interventions(self) -> int:
+        """Joint samples the safety layer had to change (NaN, limit, speed)."""
+        return self.safety.interventions
 
     def ready_posture(self, frame: TargetFrame) -> FloatArray:
         """(J,) the posture to take before tracking starts: the arms solved for ``frame``'s
@@ -372,7 +434,7 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.config.solver).q
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
             self.reach_q[chain] = q[idx].copy()
         return q
 
@@ -380,6 +442,9 @@ class Controller:
         """One tick toward ``goal`` (J,) at the easing speed, the balance holding double support."""
         desired = self.eased_toward(goal)
         info = TickInfo(mode="ready", targets={}, support="double")
+        if self.wholebody is not None:
+            self._whole_body(info, "double", None, None, None, posture=desired)
+            return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
@@ -390,7 +455,13 @@ class Controller:
         return np.asarray(self.q + np.clip(goal - self.q, -step, step))
 
     def ease_step(self) -> FloatArray:
-        """One tick toward the safe posture (for stopping)."""
+        """One tick toward the safe posture (for stopping). With ``wb``, the QP first puts a lifted
+        foot down and recentres the CoM; then, standing, the joints ease straight to it."""
+        wb = self.wholebody
+        if wb is not None and (wb.support != "double" or wb.phase != "stand"):
+            info = TickInfo(mode="ease", targets={}, support="double")
+            self._whole_body(info, "double", None, None, None, posture=self.eased_toward(self.safe))
+            return self.q.copy()
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()
 
@@ -449,8 +520,7 @@ class TickEvent:
 
 
 NAN3 = np.full(3, np.nan)
-MEASURED_LIMIT_TOLERANCE_RAD = 0.02
-"""A measured angle counts as a limit violation beyond this (MuJoCo's limits are soft)."""
+MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 
 
 def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
@@ -481,7 +551,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     try:
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
-        controller = Controller(config, state.angles, has_imu=robot.name != "kinematic")
+        controller = Controller(config, state.angles, has_imu=robot.has_imu)
         state = _get_ready(robot, controller, motion, opts, realtime, state)
         wall0 = time.perf_counter()
         for k in range(n_ticks):
@@ -516,13 +586,13 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             rows["com"].append(info.com_xy)
             rows["poly"].append(info.polygon)
             rows["margin"].append(info.com_margin_m)
-            rows["tilt"].append(math.degrees(math.hypot(state.torso_angle_x, state.torso_angle_y)))
+            rows["tilt"].append(state.tilt_deg)
             rows["tick"].append(tick_us)
             clearance.append(_foot_clearance(state, measured, info.support))
             tracking = info.mode == "track"
+            body = kinematics.body_fk(readings)
             for chain in nao.CHAINS:
-                q_chain = measured[controller.slices[chain]]
-                reached_log[chain].append(kinematics.fk_matrix(chain, q_chain)[:3, 3])
+                reached_log[chain].append(body.effector(chain)[:3, 3].copy())
                 # errors count only while tracking: a held or eased posture has no target
                 targets_log[chain].append(info.targets[chain] if tracking and chain in info.targets else NAN3)
                 if tracking and chain in raw_error and chain in controller.raw_points:
@@ -609,20 +679,9 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
 
 
 def violations(log: RunLog, dt: float) -> dict[str, int]:
-    """Counts of commanded samples outside the joint limits (plus measured ones beyond
-    :data:`MEASURED_LIMIT_TOLERANCE_RAD`) and of command steps faster than the velocity limits."""
-    lower = np.array([nao.JOINTS[n].lower for n in log.joint_names])
-    upper = np.array([nao.JOINTS[n].upper for n in log.joint_names])
-    speed = np.array([nao.JOINTS[n].velocity for n in log.joint_names])
-    cmd, meas = log.commanded, log.measured
-    if len(cmd) == 0:
-        return {"limit_violations": 0, "velocity_violations": 0}
-    tol = MEASURED_LIMIT_TOLERANCE_RAD
-    limit = int(np.sum((cmd < lower) | (cmd > upper) | ~np.isfinite(cmd)))
-    limit += int(np.sum((meas < lower - tol) | (meas > upper + tol)))
-    steps = np.abs(np.diff(cmd, axis=0))
-    velocity = int(np.sum(steps > speed * dt * (1 + 1e-9)))
-    return {"limit_violations": limit, "velocity_violations": velocity}
+    """:func:`naoteleop.safety.count_violations` of a log, as metrics."""
+    counts = safety.count_violations(log.joint_names, log.commanded, log.measured, dt)
+    return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
 
 
 def _get_ready(

@@ -10,15 +10,17 @@
   lift the swing sole 4.5 cm; hold 2.5 s on one foot; request double support (the foot is put
   down, then the CoM goes back to the middle); stand 1 s.
 
-The start posture, :data:`START_POSTURE`, is NAO's StandInit with the ankles set so that the soles
-are flat under an upright torso (StandInit itself leans the torso 0.1 rad forward).
+The start posture, :data:`START_POSTURE`, is :data:`naoteleop.nao.STAND_INIT` (NAO's StandInit
+with the ankles set so that the soles are flat under an upright torso).
 
 Metrics (metrics.json):
     name, backend, solver, gain, damping, duration_s;
     fell: torso past 45 degrees or anything but a sole on the floor (MuJoCo; always false on the
         kinematic backend, which cannot fall);
-    max_torso_tilt_deg: largest torso inclination from the vertical;
-    max_tilt_change_deg: largest rotation of the torso's z axis away from its start direction;
+    max_torso_tilt_deg: largest torso inclination from the vertical (None where the backend does
+        not measure it: the kinematic one);
+    max_tilt_change_deg: largest rotation of the torso's z axis away from its start direction
+        (None where not measured);
     min_com_margin_m: smallest signed margin of the CoM projection to the support polygon during
         single support (MuJoCo: the simulator's whole-body CoM and the support sole's contact
         polygon in the world; kinematic: FK with the support sole flat on the floor);
@@ -26,15 +28,17 @@ Metrics (metrics.json):
     single_support_s: time the balancer spent in single support;
     swing_above_3cm_s: time the swing sole's lowest corner was 3 cm or more above the floor;
     max_foot_clearance_m: the largest height of the swing sole's lowest corner over the floor;
-    limit_violations: commanded samples outside the joint limits plus measured samples more than
-        ``MEASURED_LIMIT_TOLERANCE_RAD`` outside (MuJoCo's limits are soft);
-    rate_violations: commanded joint steps larger than ``velocity * dt``;
+    limit_violations: balancer commands outside the joint limits plus measured samples more than
+        :data:`naoteleop.safety.MEASURED_LIMIT_TOLERANCE_RAD` outside (MuJoCo's limits are soft);
+    rate_violations: balancer commands further than ``velocity * dt`` from the previous command
+        (both counted by :class:`naoteleop.safety.SafetyLayer` before it makes the command safe);
     phases: the sequence of balancer phases visited; wall_s, real_time_factor.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,15 +46,16 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import balance, nao
+from naoteleop import balance, nao, rotations, safety
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
-from naoteleop.robots.base import Robot, make_robot
+from naoteleop.robots import make_robot
+from naoteleop.robots.base import Robot, RobotState
 
 EXPERIMENTS: tuple[str, ...] = ("stand", "left-leg-raise", "right-leg-raise")
 EXPERIMENT_BACKENDS: tuple[str, ...] = ("kinematic", "mujoco")
 DT_S = 0.01
-MEASURED_LIMIT_TOLERANCE_RAD = 1e-3
+MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 LIFT_HEIGHT_M = 0.045
 HOLD_S = 2.5
 STAND_S = 10.0
@@ -58,11 +63,8 @@ SWING_SPEED_MPS = 0.08
 
 
 def start_posture() -> dict[str, float]:
-    """StandInit with the ankle pitches chosen so that the soles are flat under an upright torso."""
-    q = dict(nao.STAND_INIT)
-    for side in ("L", "R"):
-        q[f"{side}AnklePitch"] = -(q[f"{side}HipPitch"] + q[f"{side}KneePitch"])
-    return q
+    """A copy of :data:`naoteleop.nao.STAND_INIT` (the soles flat under an upright torso)."""
+    return dict(nao.STAND_INIT)
 
 
 START_POSTURE: dict[str, float] = start_posture()
@@ -100,19 +102,6 @@ class _Script:
         return "double", None, t - self.stage_t0 >= 1.0
 
 
-def _world_stability(robot: Any, support: str) -> float:
-    """Margin of MuJoCo's whole-body CoM to the world contact polygon of the supporting soles."""
-    sides = ("left", "right") if support == "double" else (support,)
-    points = []
-    for side in sides:
-        T = robot.sole_pose(side)
-        poly = nao.sole_polygon(side)
-        points.append(poly @ T[:2, :2].T + T[:2, 3])
-    polygon = balance.convex_hull(np.vstack(points))
-    com = robot.data.subtree_com[robot.model.body("torso").id][:2]
-    return balance.signed_margin(com, polygon)
-
-
 def run_experiment(
     name: str,
     *,
@@ -129,7 +118,8 @@ def run_experiment(
     Args:
         name: ``"stand"``, ``"left-leg-raise"`` or ``"right-leg-raise"``.
         backend: ``"kinematic"`` or ``"mujoco"``.
-        solver: IK method, ``"dq"`` or ``"matrix"``.
+        solver: ``"dq"`` or ``"matrix"`` (the static balance's leg IK) or ``"wb"`` (the
+            whole-body QP, :class:`naoteleop.wholebody.WholeBodyBalancer`).
         out_dir: folder for metrics.json and timeseries.npz (created).
         gain, damping: IK gain K [1/s] and damping k [m]; ``None`` = the defaults.
         robot_options: extra keyword options of the backend (e.g. ``frames_dir`` for MuJoCo).
@@ -138,9 +128,15 @@ def run_experiment(
         raise UnknownNameError("experiment", name, EXPERIMENTS)
     if backend not in EXPERIMENT_BACKENDS:
         raise UnknownNameError("experiment backend", backend, EXPERIMENT_BACKENDS)
-    balancer = balance.Balancer(
-        solver=solver, dt=DT_S, gain=gain, damping=damping, swing_speed_mps=SWING_SPEED_MPS
-    )
+    balancer: Any
+    if solver == "wb":  # the whole-body QP behind the balancer's API
+        from naoteleop.wholebody import WholeBodyBalancer
+
+        balancer = WholeBodyBalancer(DT_S, gain=gain, swing_speed_mps=SWING_SPEED_MPS)
+    else:
+        balancer = balance.Balancer(
+            solver=solver, dt=DT_S, gain=gain, damping=damping, swing_speed_mps=SWING_SPEED_MPS
+        )
     options = dict(robot_options or {})
     robot = make_robot(backend, initial=START_POSTURE, **options)
     try:
@@ -162,14 +158,10 @@ def run_experiment(
     return metrics
 
 
-def _run(
-    robot: Robot, balancer: balance.Balancer, name: str, backend: str
-) -> tuple[dict[str, Any], dict[str, Any]]:
+def _run(robot: Robot, balancer: Any, name: str, backend: str) -> tuple[dict[str, Any], dict[str, Any]]:
     names = nao.BODY_JOINTS
-    lower = np.array([nao.JOINTS[n].lower for n in names])
-    upper = np.array([nao.JOINTS[n].upper for n in names])
-    rate = np.array([nao.JOINTS[n].velocity for n in names]) * DT_S
-    physics = backend == "mujoco"
+    layer = safety.SafetyLayer(names, DT_S, velocity_fraction=1.0)
+    physics = robot.has_ground_truth
     script = _Script(name)
 
     state = robot.read()
@@ -183,8 +175,7 @@ def _run(
     }
     phases: list[str] = []
     fell = False
-    limit_violations = 0
-    rate_violations = 0
+    measured_violations = 0
     single_ticks = 0
     above_ticks = 0
     margins_single: list[float] = []
@@ -196,9 +187,7 @@ def _run(
     finished = False
     while not finished:
         request, offset, finished = script(t, phase)
-        tilt_x = state.torso_angle_x if physics else None
-        tilt_y = state.torso_angle_y if physics else None
-        out = balancer.update(state.angles, request, offset, tilt_x, tilt_y)
+        out = balancer.update(state.angles, request, offset, *(state.tilt or (None, None)))
         phase, support = out.phase, out.support
         if not phases or phases[-1] != phase:
             phases.append(phase)
@@ -206,32 +195,31 @@ def _run(
         for i, n in enumerate(names):
             if n in out.leg_angles:
                 desired[i] = out.leg_angles[n]
-        # The balancer promises limits and rates itself: count its breaches before the safety
-        # clip below makes the command safe whatever it returned.
+        # The balancer promises finite commands, limits and rates itself: the safety layer counts
+        # its breaches while it makes the command safe whatever it returned.
         if not np.all(np.isfinite(desired)):
             raise InvalidInputError(f"experiment {name}: non-finite command at t={t:.2f} s")
-        limit_violations += int(np.sum((desired < lower) | (desired > upper)))
-        rate_violations += int(np.sum(np.abs(desired - command) > rate + 1e-12))
-        command = np.clip(command + np.clip(desired - command, -rate, rate), lower, upper)
+        command = layer.clip(desired, command)
         robot.command(dict(zip(names, command.tolist(), strict=True)))
         robot.advance(DT_S)
         t += DT_S
         state = robot.read()
 
         measured = np.array([state.angles[n] for n in names])
-        tol = MEASURED_LIMIT_TOLERANCE_RAD
-        limit_violations += int(np.sum((measured < lower - tol) | (measured > upper + tol)))
+        measured_violations += safety.measured_outside(measured, layer.lower, layer.upper)
         fell = fell or state.fell
         if physics:
-            margin = _world_stability(robot, support)
+            margin = robot.ground_truth_margin(support)
             heights = {s: float(state.extra[f"{s}_sole_height_m"]) for s in ("left", "right")}
             tilt_deg = float(state.extra["tilt_deg"])
         else:
             margin = balance.stability(state.angles, support).margin_m
             heights = balance.sole_clearances(state.angles, support)
-            tilt_deg = 0.0
-        z = _torso_z_axis(state) if physics else z0
-        change_deg = float(np.rad2deg(np.arccos(np.clip(z @ z0, -1.0, 1.0))))
+            tilt_deg = state.tilt_deg
+        z = _torso_z_axis(state)
+        change_deg = (
+            math.nan if z is None or z0 is None else float(np.rad2deg(np.arccos(np.clip(z @ z0, -1.0, 1.0))))
+        )
         margins_all.append(margin)
         single = support in ("left", "right")
         if single:
@@ -253,15 +241,15 @@ def _run(
     metrics: dict[str, Any] = {
         "fell": bool(fell),
         "duration_s": round(t, 6),
-        "max_torso_tilt_deg": float(max(rows["tilt_deg"])),
-        "max_tilt_change_deg": float(max(rows["tilt_change_deg"])),
+        "max_torso_tilt_deg": _finite_max(rows["tilt_deg"]),
+        "max_tilt_change_deg": _finite_max(rows["tilt_change_deg"]),
         "min_com_margin_m": float(min(margins_single)) if margins_single else None,
         "min_com_margin_all_m": float(min(margins_all)),
         "single_support_s": round(single_ticks * DT_S, 6),
         "swing_above_3cm_s": round(above_ticks * DT_S, 6),
         "max_foot_clearance_m": float(max_clearance),
-        "limit_violations": int(limit_violations),
-        "rate_violations": int(rate_violations),
+        "limit_violations": layer.limit_breaches + measured_violations,
+        "rate_violations": layer.rate_breaches,
         "phases": phases,
         "wall_s": wall,
         "real_time_factor": t / wall if wall > 0 else None,
@@ -270,6 +258,16 @@ def _run(
     return metrics, series
 
 
-def _torso_z_axis(state: Any) -> FloatArray:
-    R = balance.rotation_from_tilt(state.torso_angle_x, state.torso_angle_y)
+def _finite_max(values: list[float]) -> float | None:
+    """The largest finite value, or None where there is none (the quantity was not measured)."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(max(finite)) if finite else None
+
+
+def _torso_z_axis(state: RobotState) -> FloatArray | None:
+    """(3,) the torso's z axis in the world frame (no yaw), or None where it is not measured."""
+    tilt = state.tilt
+    if tilt is None:
+        return None
+    R = rotations.rotation_from_tilt(*tilt)
     return np.asarray(R[:, 2])
