@@ -158,3 +158,28 @@ def test_core_and_cli_import_no_viser_and_a_missing_extra_says_what_to_install()
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0
     assert "pip install 'naoteleop[view]'" in out.stderr
+
+
+def test_live_view_process_draws_a_mujoco_run_with_its_geoms() -> None:
+    """The live view's own process builds the scene (MuJoCo geoms included) from the run's
+    snapshots; nothing of it fails, and the run's log is the same as without the view."""
+    from naoteleop import controller, sources
+    from naoteleop.robots.mujoco_sim import MujocoRobot
+    from naoteleop.view.server import LiveView
+
+    motion = sources.synthetic("right-arm-raise")[:45]
+    config = controller.ControllerConfig()
+    plain = controller.run(motion, MujocoRobot(), config)
+    live = LiveView("127.0.0.1", 0, label="test")
+    try:
+        robot = MujocoRobot()
+        live.attach(robot)
+        assert (
+            live._geoms is not None and len(live._geoms.types) == robot.model.ngeom - 1
+        )  # all but the floor
+        viewed = controller.run(motion, robot, config, controller.RunOptions(on_tick=live))
+    finally:
+        live.close()
+    assert live.snapshots_taken > 0 and live.frames_drawn > 0
+    assert live.errors == []
+    np.testing.assert_array_equal(plain.commanded, viewed.commanded)  # the view changes nothing

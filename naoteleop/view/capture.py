@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,15 @@ RECORD_FILE = "view.npz"
 RECORD_RATE_HZ = 30.0
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 MAX_POLYGON = 8  # a hull of two soles' four contact points
+
+
+@dataclass(frozen=True)
+class GeomShapes:
+    """A simulator's drawn geoms (G of them): (G,) MuJoCo geom types, (G, 3) sizes [m], (G, 4) rgba."""
+
+    types: np.ndarray
+    sizes: FloatArray
+    rgba: FloatArray
 
 
 class SimGeoms:
@@ -48,6 +58,9 @@ class SimGeoms:
         self.sizes = np.asarray(self.model.geom_size)[self.ids].copy()
         self.rgba = np.asarray(self.model.geom_rgba)[self.ids].copy()
         self.torso_id = int(robot.model.body("torso").id)
+
+    def shapes(self) -> GeomShapes:
+        return GeomShapes(self.types.copy(), self.sizes.copy(), self.rgba.copy())
 
     def poses(self) -> FloatArray:
         """(G, 3, 4) the geoms' world poses [R | p] now."""

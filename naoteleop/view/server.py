@@ -5,14 +5,17 @@ server it came from (no environment map is configured: the default lights only; 
 are in its bundle). The server binds 127.0.0.1 unless another host is asked for.
 
 Cost to the control loop (:class:`LiveView`): the tick only copies a snapshot, at most
-``rate_hz`` times a second of wall time, into a one-slot mailbox; a background thread builds the
-scene and hands it to viser, whose own thread writes to the browsers. A slow or absent browser
-never blocks a tick: at worst the thread draws fewer frames.
+``rate_hz`` times a second of wall time, and offers it to a small mailbox without waiting; the
+view's own process (spawned: it shares no GIL with the control loop) builds the scene from the
+newest snapshot and hands it to viser, whose thread writes to the browsers. A slow or absent
+browser never blocks a tick: at worst fewer frames are drawn.
 """
 
 from __future__ import annotations
 
 import math
+import multiprocessing
+import queue
 import threading
 import time
 from collections.abc import Sequence
@@ -23,7 +26,7 @@ import numpy as np
 from naoteleop import kinematics, nao
 from naoteleop.errors import DependencyMissingError
 from naoteleop.nao import FloatArray
-from naoteleop.view.capture import ARM_CHAINS, SimGeoms, sim_geoms, take
+from naoteleop.view.capture import ARM_CHAINS, GeomShapes, SimGeoms, sim_geoms, take
 from naoteleop.view.scene import (
     BONES,
     FOOT_THICKNESS_M,
@@ -36,6 +39,7 @@ from naoteleop.view.scene import (
 )
 
 LIVE_RATE_HZ = 30.0
+MAILBOX_SIZE = 4  # snapshots waiting for the view's process; more are dropped, never waited for
 PANEL_RATE_HZ = 10.0
 RAW_SHOWN_FROM_M = 0.005  # the unprojected target is drawn where it is this far from the goal
 
@@ -117,7 +121,7 @@ class SceneDrawer:
         geoms: the simulator's geoms to draw as well, or None.
     """
 
-    def __init__(self, server: Any, label: str, geoms: SimGeoms | None = None) -> None:
+    def __init__(self, server: Any, label: str, geoms: GeomShapes | None = None) -> None:
         self.server = server
         self.label = label
         scene = server.scene
@@ -192,7 +196,7 @@ class SceneDrawer:
         for h in self.geom_handles:
             h.visible = visible
 
-    def _add_geoms(self, geoms: SimGeoms) -> None:
+    def _add_geoms(self, geoms: GeomShapes) -> None:
         scene = self.server.scene
         for k, (kind, size) in enumerate(zip(geoms.types.tolist(), geoms.sizes, strict=True)):
             name = f"/mujoco/{k}"
@@ -295,32 +299,97 @@ def start_server(host: str, port: int) -> Any:
         raise BackendError(f"--view {host}:{port}: cannot serve there ({exc})") from exc
 
 
+def _serve_live(host: str, port: int, label: str, inbox: Any, outbox: Any) -> None:
+    """The view's own process: serve, then draw the newest snapshot in ``inbox`` (older ones are
+    dropped). Messages: ("attach", label, GeomShapes | None), ("snap", Snapshot), ("stop",)."""
+    try:
+        server = start_server(host, port)
+    except Exception as exc:
+        outbox.put(("error", str(exc)))
+        return
+    outbox.put(("ready", int(server.get_port())))
+    drawer: SceneDrawer | None = None
+    shapes: GeomShapes | None = None
+    drawn = 0
+    errors: list[str] = []
+    while True:
+        message = inbox.get()
+        while message[0] == "snap" and not inbox.empty():  # only the newest snapshot is drawn
+            try:
+                message = inbox.get_nowait()
+            except queue.Empty:
+                break
+        kind = message[0]
+        if kind == "stop":
+            break
+        try:
+            if kind == "attach":
+                label, shapes = message[1], message[2]
+                drawer = None
+            elif kind == "snap":
+                if drawer is None:
+                    server.scene.reset()
+                    server.gui.reset()
+                    drawer = SceneDrawer(server, label, shapes)
+                drawer.draw(build_scene(message[1]))
+                drawn += 1
+        except Exception as exc:  # the view must never stop a run: note it, go on
+            if len(errors) < 10:
+                errors.append(repr(exc))
+    outbox.put(("stopped", drawn, errors))
+    server.stop()
+
+
 class LiveView:
     """The live view of runs: ``on_tick`` for :attr:`naoteleop.controller.RunOptions.on_tick`.
+
+    The scene is built and served by a process of its own (no share of the control process's
+    GIL); the tick only copies a snapshot, at most ``rate_hz`` times a second of wall time, and
+    offers it without waiting (a full mailbox drops it).
 
     Args:
         host, port: where to serve (port 0: any free port, see :attr:`port`).
         label: the panel's title.
-        rate_hz: at most this many snapshots (and frames) a second of wall time.
+        rate_hz: at most this many snapshots a second of wall time.
+        start_timeout_s: how long the view's process may take to start serving.
     """
 
-    def __init__(self, host: str, port: int, label: str = "naoteleop", rate_hz: float = LIVE_RATE_HZ) -> None:
-        self.server = start_server(host, port)
-        self.host, self.port = host, int(self.server.get_port())
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        label: str = "naoteleop",
+        rate_hz: float = LIVE_RATE_HZ,
+        start_timeout_s: float = 120.0,
+    ) -> None:
+        from naoteleop.errors import BackendError
+
+        viser_module()  # the extra is here, or the one-line message now
+        context = multiprocessing.get_context("spawn")
+        self._inbox: Any = context.Queue(maxsize=MAILBOX_SIZE)
+        self._outbox: Any = context.Queue()
+        self._process = context.Process(
+            target=_serve_live, args=(host, port, label, self._inbox, self._outbox), daemon=True
+        )
+        self._process.start()
+        try:
+            reply = self._outbox.get(timeout=start_timeout_s)
+        except queue.Empty:
+            self._process.terminate()
+            raise BackendError(f"--view {host}:{port}: the view did not start") from None
+        if reply[0] != "ready":
+            self._process.join(timeout=5)
+            raise BackendError(str(reply[1]))
+        self.host, self.port = host, int(reply[1])
         self.label = label
         self.period = 1.0 / rate_hz
-        self.drawer: SceneDrawer | None = None
-        self._robot: Any = None
         self._geoms: SimGeoms | None = None
-        self._latest: Snapshot | None = None
-        self._wake = threading.Event()
-        self._stop = threading.Event()
         self._last = -math.inf
-        self._rebuild = True
         self.snapshots_taken = 0
+        self.snapshots_dropped = 0
+        self.frames_drawn = 0
         self.errors: list[str] = []
-        self._thread = threading.Thread(target=self._loop, name="naoteleop-view", daemon=True)
-        self._thread.start()
+        self._closed = False
 
     @property
     def url(self) -> str:
@@ -328,50 +397,48 @@ class LiveView:
 
     def attach(self, robot: Any, label: str | None = None) -> None:
         """Show ``robot``'s run next (its simulator geoms too); call before the run starts."""
-        self._robot = robot
         self._geoms = sim_geoms(robot)
         if label is not None:
             self.label = label
-        self._latest = None
         self._last = -math.inf
-        self._rebuild = True
+        shapes = None if self._geoms is None else self._geoms.shapes()
+        self._inbox.put(("attach", self.label, shapes), timeout=10)
 
     def on_tick(self, event: Any) -> None:
-        """On the control thread: a snapshot at most every ``1 / rate_hz`` s of wall time."""
+        """On the control thread: a snapshot at most every ``1 / rate_hz`` s of wall time, offered
+        to the view's process without waiting."""
         now = time.perf_counter()
         if now - self._last < self.period:
             return
         self._last = now
-        self._latest = take(event, self._geoms)
-        self.snapshots_taken += 1
-        self._wake.set()
+        try:
+            self._inbox.put_nowait(("snap", take(event, self._geoms)))
+            self.snapshots_taken += 1
+        except queue.Full:
+            self.snapshots_dropped += 1
 
     def __call__(self, event: Any) -> None:
         self.on_tick(event)
 
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            self._wake.wait(0.5)
-            self._wake.clear()
-            snap, self._latest = self._latest, None
-            if snap is None:
-                continue
-            try:
-                if self._rebuild or self.drawer is None:
-                    self._rebuild = False
-                    self.server.scene.reset()
-                    self.server.gui.reset()
-                    self.drawer = SceneDrawer(self.server, self.label, self._geoms)
-                self.drawer.draw(build_scene(snap))
-            except Exception as exc:  # the view must never stop a run: note it, go on
-                if len(self.errors) < 10:
-                    self.errors.append(repr(exc))
-
     def close(self) -> None:
-        self._stop.set()
-        self._wake.set()
-        self._thread.join(timeout=2.0)
-        self.server.stop()
+        """Stop serving (the page then shows itself disconnected); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._inbox.put(("stop",), timeout=5)
+            reply = self._outbox.get(timeout=20)
+            if reply[0] == "stopped":
+                self.frames_drawn, self.errors = int(reply[1]), list(reply[2])
+        except (queue.Empty, queue.Full):
+            pass
+        self._process.join(timeout=10)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=5)
+        for mailbox in (self._inbox, self._outbox):
+            mailbox.close()
+            mailbox.join_thread()
 
 
 class Player:
