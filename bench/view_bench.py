@@ -10,8 +10,9 @@ on the wall clock (the hook included):
 * ``recorder``: the view.npz recorder every CLI run has (a snapshot every 1/30 s of run time);
 * ``view``: recorder + the live view (a snapshot every 1/30 s of wall time offered to the view's
   own process, which draws it and serves it with viser), no browser;
-* ``view+browser``: the same with headless Chromium showing the page (it competes for the same
-  2 CPUs: a browser on the operator's own machine costs the robot's machine nothing).
+* ``view+browser``: the same with headless Chromium showing the page, at nice + 10 like the view
+  (it competes for the same CPUs here; a browser on the operator's own machine costs the robot's
+  machine nothing).
 
 Blocks alternate (plain, recorder, view, view+browser, plain, ...) over ``--rounds`` rounds: these
 shared cores have slow phases. The ratio is the configuration's median tick over plain's; goal:
@@ -71,7 +72,7 @@ def one_run(config: str, motion: Any) -> dict[str, Any]:
         if live is not None:
             live.attach(robot)
         if config == "view+browser" and live is not None:
-            browser = Browser(800, 600, timeout_s=120)
+            browser = Browser(800, 600, timeout_s=120, niceness=10)
             browser.open(live.url + "/", settle_s=0.5)
         recorder = Recorder(robot) if config != "plain" else None
         hook = chained(stamp, recorder, live)

@@ -459,6 +459,11 @@ def _run_demo(args: argparse.Namespace) -> int:
 def _run_experiment(args: argparse.Namespace) -> int:
     from naoteleop import experiments, report, sources
 
+    if args.view is not None and args.name in experiments.EXPERIMENTS:
+        raise InvalidInputError(
+            f"--view: the scripted balance experiments ({', '.join(experiments.EXPERIMENTS)}) have no "
+            "live view; it shows the motions run through the controller (right-arm-raise, both-arms, ...)"
+        )
     if args.name not in experiments.EXPERIMENTS and args.name in sources.SYNTHETIC_MOTIONS:
         out = args.out if args.out is not None else Path("out") / args.name
         run_args = argparse.Namespace(

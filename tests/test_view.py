@@ -183,3 +183,35 @@ def test_live_view_process_draws_a_mujoco_run_with_its_geoms() -> None:
     assert live.snapshots_taken > 0 and live.frames_drawn > 0
     assert live.errors == []
     np.testing.assert_array_equal(plain.commanded, viewed.commanded)  # the view changes nothing
+
+
+def test_a_bag_plays_back_with_its_angles_targets_and_support(tmp_path: Path) -> None:
+    from naoteleop import sources
+    from naoteleop.record import BagRecorder
+
+    motion = sources.synthetic("left-arm-raise")
+    base = np.array([nao.STAND_INIT[n] for n in scene.JOINT_NAMES])
+    with BagRecorder(tmp_path / "bag") as bag:
+        for k in range(30):  # 0.3 s at 100 Hz, a skeleton frame every third tick
+            t = 0.01 * k
+            if k % 3 == 0:
+                i = k // 3
+                bag.write_skeleton(t, motion.joint_names, motion.positions[i], motion.valid[i])
+            angles = base.copy()
+            angles[scene.JOINT_NAMES.index("LShoulderPitch")] = 1.0 - 0.01 * k
+            bag.write_targets(t, {"LArm": np.array([0.1, 0.1, 0.01 * k])})
+            bag.write_support(t, "left" if k >= 20 else "double")
+            bag.write_joints(t, "states", scene.JOINT_NAMES, angles)
+    snaps, meta = capture.load(tmp_path / "bag")
+    assert meta["source"].startswith("bag:")
+    times = np.array([s.t for s in snaps])
+    assert np.all(np.diff(times) >= 1 / capture.RECORD_RATE_HZ - 1e-6)  # at most 30 a second
+    for s in snaps:
+        k = round(s.t / 0.01)
+        assert s.angles[scene.JOINT_NAMES.index("LShoulderPitch")] == pytest.approx(1.0 - 0.01 * k)
+        np.testing.assert_allclose(s.targets["LArm"], [0.1, 0.1, 0.01 * k], atol=1e-12)
+        assert s.support == ("left" if k >= 20 else "double")
+        assert s.skeleton is not None and s.person_rotation is not None
+        assert s.margin_m == pytest.approx(
+            balance.stability(dict(zip(scene.JOINT_NAMES, s.angles, strict=True)), s.support).margin_m
+        )

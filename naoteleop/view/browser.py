@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -54,7 +55,9 @@ class Browser:
         requests: every URL the page and its workers asked for (HTTP requests and WebSockets).
     """
 
-    def __init__(self, width: int = 1000, height: int = 700, timeout_s: float = 30.0) -> None:
+    def __init__(
+        self, width: int = 1000, height: int = 700, timeout_s: float = 30.0, niceness: int = 0
+    ) -> None:
         try:
             from websockets.sync.client import connect
         except ImportError as err:
@@ -67,6 +70,7 @@ class Browser:
             [find_chromium(), *CHROMIUM_FLAGS, "--remote-debugging-port=0",
              f"--user-data-dir={self._profile}", f"--window-size={width},{height}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            preexec_fn=(lambda: os.nice(niceness)) if niceness else None,
         )  # fmt: skip
         self._id = 0
         self._loaded = False

@@ -13,8 +13,10 @@ browser never blocks a tick: at worst fewer frames are drawn.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
+import os
 import queue
 import threading
 import time
@@ -39,6 +41,7 @@ from naoteleop.view.scene import (
 )
 
 LIVE_RATE_HZ = 30.0
+VIEW_NICENESS = 10  # the view's process yields the CPU to the control loop
 MAILBOX_SIZE = 4  # snapshots waiting for the view's process; more are dropped, never waited for
 PANEL_RATE_HZ = 10.0
 RAW_SHOWN_FROM_M = 0.005  # the unprojected target is drawn where it is this far from the goal
@@ -301,7 +304,12 @@ def start_server(host: str, port: int) -> Any:
 
 def _serve_live(host: str, port: int, label: str, inbox: Any, outbox: Any) -> None:
     """The view's own process: serve, then draw the newest snapshot in ``inbox`` (older ones are
-    dropped). Messages: ("attach", label, GeomShapes | None), ("snap", Snapshot), ("stop",)."""
+    dropped). Messages: ("attach", label, GeomShapes | None), ("snap", Snapshot), ("stop",).
+
+    It runs at a lower CPU priority (nice + 10) than the control loop: on a busy machine the
+    scheduler serves the ticks first and the view draws fewer frames."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(VIEW_NICENESS)
     try:
         server = start_server(host, port)
     except Exception as exc:
