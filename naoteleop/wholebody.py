@@ -82,6 +82,7 @@ _N_ROWS = _N_EQ + 2 * _MAX_EDGES
 _FREE = 1e30  # daqp's "no bound"
 MAX_DRIFT_M = 0.002  # per tick, the second support sole's drift correction [m]
 MAX_DRIFT_RAD = 0.01  # and [rad]
+_WORLD_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # the ground axes are the world's
 
 # rows of the Jacobian buffer (Kinematics.J): (position | rotation) of each effector, then the CoM
 ROW_HAND = {"LArm": 0, "RArm": 3}
@@ -414,6 +415,9 @@ class WholeBody:
             "swing": math.sqrt(cfg.swing_weight),
         }
         self._local_polygons = {side: nao.sole_polygon(side) for side in SIDES}
+        self._sole_local = {
+            side: [(float(x), float(y)) for x, y in p.tolist()] for side, p in self._local_polygons.items()
+        }
         self.reset(q0)
 
     # --- state -----------------------------------------------------------------------------
@@ -447,6 +451,7 @@ class WholeBody:
         self.target_side: str | None = None
         self.swing_offset = np.zeros(3)
         self._polygons = self._make_polygons()
+        self._sole_rows = {side: self.world_soles[side].tolist() for side in SIDES}
         cfg = self.config
         # task rows: hands (6), torso (3), CoM (2), other sole (6); weights are square roots
         self._A = np.zeros((17, N_VARS))
@@ -542,7 +547,7 @@ class WholeBody:
         # support state machine (on the model CoM)
         offset = self._checked_offset(swing_offset)
         com_xy = com_w[:2]
-        self._state_machine(requested_support, com_xy)
+        self._state_machine(requested_support, com_w)
         if self.support != "double":
             self._move_swing(offset if self.phase == "single" else np.zeros(3))
         else:
@@ -703,38 +708,23 @@ class WholeBody:
             return self._polygons[self.target_side][3]
         return self._polygons[self.support][3]
 
-    def _state_machine(self, request: str, com_xy: FloatArray) -> None:
-        tol = self.config.shift_tolerance_m
-        if self.phase in ("stand", "recenter"):
-            to_centre = (self._polygons["double"][3] - com_xy).tolist()
-            if request in SIDES:
-                self.phase, self.target_side = "shift", request
-            elif self.phase == "recenter" and math.hypot(*to_centre) <= tol:
-                self.phase = "stand"
-        elif self.phase == "shift":
-            assert self.target_side is not None
-            if request != self.target_side:
-                if request == "double":
-                    self.phase, self.target_side = "recenter", None
-                else:
-                    self.target_side = request
-                return
-            _, normals, offsets, centre = self._polygons[self.target_side]
-            margin = float((normals @ com_xy - offsets).min())
-            dx, dy = (centre - com_xy).tolist()
-            near = math.hypot(dx, dy) <= tol
-            if margin >= self.config.shrink_m and near:
-                self.support, self.phase = self.target_side, "single"
-                self.swing_offset = np.zeros(3)
-        elif self.phase == "single":
-            if request != self.support:
-                self.phase = "land"
-        elif self.phase == "land":
-            if request == self.support:
-                self.phase = "single"
-            elif float(np.linalg.norm(self.swing_offset)) < 1e-4:
-                self.support, self.phase, self.target_side = "double", "recenter", None
-                self.swing_offset = np.zeros(3)
+    def _state_machine(self, request: str, com_w: FloatArray) -> None:
+        """One tick of :func:`naoteleop.balance.support.next_phase` (the balancer's own state
+        machine) on the model: the world soles and the model CoM ``com_w`` (3,), world frame."""
+        from naoteleop.balance.stability import FootGeometry
+        from naoteleop.balance.support import SupportState, next_phase
+
+        cfg = self.config
+        geo = FootGeometry(_WORLD_ROWS, self._sole_rows, com_w.tolist(), self._sole_local)
+        state = SupportState(self.support, self.phase, self.target_side)  # type: ignore[arg-type]
+        offset = math.sqrt(float(self.swing_offset @ self.swing_offset))
+        new = next_phase(
+            state, request, geo, offset,  # type: ignore[arg-type]
+            min_margin_m=cfg.shrink_m, shift_tolerance_m=cfg.shift_tolerance_m,
+        )  # fmt: skip
+        if new.support != self.support:
+            self.swing_offset = np.zeros(3)
+        self.support, self.phase, self.target_side = new.support, new.phase, new.target_side
 
     def _checked_offset(self, swing_offset: ArrayLike | None) -> FloatArray:
         if swing_offset is None:
