@@ -292,7 +292,8 @@ class Controller:
         """The next command (J,) [rad] in :data:`JOINT_NAMES` order, and what was decided."""
         cfg = self.config
         lost_for = t - self.last_valid_t
-        measured = self.measured_angles(state)
+        # the balance feeds back the measured angles; wb plans on its own last command
+        measured: Mapping[str, float] = self.measured_angles(state) if self.wholebody is None else {}
         desired = self.q.copy()
         if self.frame is None or lost_for > cfg.loss_timeout_s:
             mode = "ease"

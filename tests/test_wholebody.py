@@ -5,6 +5,8 @@ the HipYawPitch pair, support switches, and the controller running it."""
 from __future__ import annotations
 
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +247,20 @@ def test_solver_choices_agree() -> None:
     assert "wb" in cli.DEMO_SOLVERS
     with pytest.raises(controller.UnknownNameError, match="wb"):
         controller.ControllerConfig(solver="qp")
+
+
+def test_cli_runs_wb_on_the_mujoco_nao(tmp_path: Path) -> None:
+    """`naoteleop run --solver wb` on the physics NAO: a one-leg stand, no fall, no violation."""
+    from naoteleop import cli
+
+    out = tmp_path / "run"
+    code = cli.main(
+        ["run", "--source", "synthetic:left-leg-raise", "--backend", "mujoco", "--solver", "wb",
+         "--out", str(out), "--quiet"]
+    )  # fmt: skip
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["solver"] == "wb"
+    assert metrics["fell"] is False
+    assert metrics["limit_violations"] == 0 and metrics["velocity_violations"] == 0
+    assert metrics["max_foot_clearance_m"] > 0.015
