@@ -65,9 +65,10 @@ bench: install
 # then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
 # Add a script here as `name.py` (run with --write); `make render` only copies the tables.
 BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
-  hostile_files.py teleop_bench.py wb_bench.py real_motion.py
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py view_bench.py
 figures: install
 	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done
+	$(PY) bench/view_screenshot.py
 	$(PY) bench/demo_table.py --run --write
 	$(PY) bench/overview.py
 	$(PY) bench/render.py

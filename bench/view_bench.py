@@ -24,35 +24,20 @@ within 10 %.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
 import time
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
+import figures  # bench/figures.py: --write
 import numpy as np
 
 from naoteleop import controller, sources
 from naoteleop.robots.kinematic import KinematicRobot
 from naoteleop.view.capture import Recorder, chained
 
-REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "bench" / "results"
 CONFIGS: tuple[str, ...] = ("plain", "recorder", "view", "view+browser")
 GOAL_RATIO = 1.10
-
-
-def machine() -> dict[str, Any]:
-    return {
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpus": os.cpu_count(),
-        "load_average": [round(v, 2) for v in os.getloadavg()],
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-    }
 
 
 def one_run(config: str, motion: Any) -> dict[str, Any]:
@@ -99,12 +84,13 @@ def one_run(config: str, motion: Any) -> dict[str, Any]:
 def measure(rounds: int) -> dict[str, Any]:
     motion = sources.synthetic("both-arms")
     runs: dict[str, list[dict[str, Any]]] = {c: [] for c in CONFIGS}
-    result: dict[str, Any] = {"machine": machine(), "motion": "synthetic:both-arms", "rounds": rounds}
+    load = [round(v, 2) for v in os.getloadavg()]
+    result: dict[str, Any] = {"motion": "synthetic:both-arms", "rounds": rounds, "load_start": load}
     for r in range(rounds):
         for config in CONFIGS:
             print(f"round {r + 1}/{rounds}: {config}", flush=True)
             runs[config].append(one_run(config, motion))
-    result["machine"]["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
+    result["load_end"] = [round(v, 2) for v in os.getloadavg()]
     summary = {}
     for config, blocks in runs.items():
         ticks = np.concatenate([b["tick_us"] for b in blocks])
@@ -130,11 +116,10 @@ def measure(rounds: int) -> dict[str, Any]:
 
 
 def markdown(result: Mapping[str, Any]) -> str:
-    m = result["machine"]
     lines = [
         f"Tick cost of the browser view ({result['motion']}, kinematic NAO, real time, "
-        f"{result['rounds']} alternating rounds; {m['date']}, {m['cpus']} CPUs, load "
-        f"{m['load_average'][0]:.1f} -> {m['load_average_end'][0]:.1f}; `bench/view_bench.py`):",
+        f"{result['rounds']} alternating rounds; load {result['load_start'][0]:.1f} -> "
+        f"{result['load_end'][0]:.1f}):",
         "",
         "| configuration | ticks | median tick [us] | p95 tick [us] | ratio to plain | median period [ms] "
         "| p99 period [ms] | frames drawn [1/s] |",
@@ -166,14 +151,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
+    started = figures.now()
     result = measure(args.rounds)
     text = markdown(result)
     print(text)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "view.json").write_text(json.dumps(result, indent=1) + "\n")
-        (RESULTS / "view.md").write_text(text)
-        print(f"wrote {RESULTS / 'view.json'} and .md")
+        figures.write("view", result, text, started=started)
 
 
 if __name__ == "__main__":
