@@ -34,7 +34,13 @@ def _add_common_run_options(
         choices=backends,
         help="robot to drive (default: kinematic)",
     )
-    p.add_argument("--solver", default="dq", choices=("dq", "matrix"), help="IK method (default: dq)")
+    p.add_argument(
+        "--solver",
+        default="dq",
+        choices=("dq", "matrix", "naoqi"),
+        help="IK method (default: dq); naoqi: the robot's own Cartesian control (ALMotion.setPositions), "
+        "with --backend naoqi only",
+    )
     p.add_argument(
         "--gain",
         type=float,
@@ -131,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a --listen address other than loopback (the virtual NAO is then reachable "
         "from other machines)",
     )
+    p_virtual.add_argument(
+        "--call-log",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="when stopping, write every call received to FILE (JSON lines: method, arguments, time)",
+    )
     return parser
 
 
@@ -196,9 +209,19 @@ def _controller_config(args: argparse.Namespace) -> Any:
     )
 
 
+def _check_solver_backend(args: argparse.Namespace) -> None:
+    """``--solver naoqi`` is the robot's own IK: only a NAOqi robot has it."""
+    if getattr(args, "solver", None) == "naoqi" and getattr(args, "backend", None) != "naoqi":
+        raise InvalidInputError(
+            f"--solver naoqi needs --backend naoqi (the robot's own ALMotion.setPositions), "
+            f"not --backend {args.backend}; use --solver matrix or dq there"
+        )
+
+
 def _robot(args: argparse.Namespace) -> Any:
     from naoteleop.robots.base import make_robot
 
+    _check_solver_backend(args)
     if args.backend == "naoqi":
         if not args.url:
             raise InvalidInputError(
@@ -250,6 +273,7 @@ def _print_run(label: str, metrics: Mapping[str, Any], out: Path) -> None:
 
 
 def _run_run(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import sources
 
     motion = sources.open_source(args.source)
@@ -264,6 +288,7 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import record, sources
     from naoteleop.errors import FileFormatError
     from naoteleop.skeleton import OPENNI_JOINTS
@@ -317,6 +342,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import experiments, sources
 
     if args.name not in experiments.EXPERIMENTS and args.name in sources.SYNTHETIC_MOTIONS:
@@ -346,7 +372,9 @@ def _run_experiment(args: argparse.Namespace) -> int:
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
-    virtual_nao.serve(listen=args.listen, physics=args.physics, allow_remote=args.allow_remote)
+    virtual_nao.serve(
+        listen=args.listen, physics=args.physics, allow_remote=args.allow_remote, call_log=args.call_log
+    )
     return 0
 
 

@@ -61,9 +61,20 @@ PRESETS: dict[str, dict[str, tuple[float, float]]] = {
 
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
+ROBOT_SOLVER = "naoqi"
+"""The solver that leaves the arms' IK to the robot (``ALMotion.setPositions``); naoteleop's own
+matrix IK then serves where the controller still needs one (the ready posture, the legs)."""
+SOLVERS: tuple[str, ...] = (*ik.SOLVERS, ROBOT_SOLVER)
+
+
+def own_solver(solver: str) -> str:
+    """The IK method naoteleop itself runs for ``solver`` (``"matrix"`` for the robot's own)."""
+    return "matrix" if solver == ROBOT_SOLVER else solver
+
 
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
+    solver = own_solver(solver)
     ik.check_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
@@ -75,7 +86,8 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"`` or ``"matrix"``.
+        solver: ``"dq"``, ``"matrix"`` or ``"naoqi"`` (the arms' targets go to the robot's own
+            Cartesian control, a backend with ``set_positions``; the legs keep the balance).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
@@ -102,7 +114,8 @@ class ControllerConfig:
     mirror: bool = False
 
     def __post_init__(self) -> None:
-        ik.check_solver(self.solver)
+        if self.solver not in SOLVERS:
+            raise UnknownNameError("IK solver", self.solver, SOLVERS)
         preset(self.preset, self.solver)
         for name in ("rate_hz", "velocity_fraction", "loss_timeout_s", "ease_speed_rad_s"):
             value = getattr(self, name)
@@ -114,6 +127,11 @@ class ControllerConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"controller option {name} must be >= 0, got {value}")
+
+    @property
+    def ik_solver(self) -> str:
+        """The IK method naoteleop runs (see :func:`own_solver`)."""
+        return own_solver(self.solver)
 
     @property
     def dt(self) -> float:
@@ -169,7 +187,7 @@ class Controller:
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
         self.balancer = (
-            balance.Balancer(config.solver, config.dt, gain=None, damping=None) if config.balance else None
+            balance.Balancer(config.ik_solver, config.dt, gain=None, damping=None) if config.balance else None
         )
         if self.balancer is not None:
             self.balancer.reset(self._angles(self.q))
@@ -291,6 +309,9 @@ class Controller:
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
+                    desired[idx] = [measured[n] for n in nao.joint_names(chain)]
+                    continue
                 desired[idx] = ik.step(
                     chain, self.q[idx], goal, cfg.solver, gain=self.gain, damping=self.damping,
                     dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
@@ -302,7 +323,7 @@ class Controller:
                 for chain in LEG_CHAINS:
                     idx = self.slices[chain]
                     desired[idx] = ik.step(
-                        chain, self.q[idx], targets[chain], cfg.solver, gain=self.gain,
+                        chain, self.q[idx], targets[chain], cfg.ik_solver, gain=self.gain,
                         damping=self.damping, dt=cfg.dt, fixed={nao.joint_names(chain)[0]: hip},
                     )  # fmt: skip
         info = TickInfo(mode=mode, targets=targets, support="double")
@@ -372,7 +393,7 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.config.solver).q
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.config.ik_solver).q
             self.reach_q[chain] = q[idx].copy()
         return q
 
@@ -438,6 +459,13 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     if len(motion) == 0:
         raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
     realtime = opts.realtime or not robot.simulated
+    robot_ik = config.solver == ROBOT_SOLVER
+    if robot_ik and not callable(getattr(robot, "set_positions", None)):
+        robot.close()
+        raise InvalidInputError(
+            f"solver {ROBOT_SOLVER!r} needs a robot with its own Cartesian control (--backend naoqi), "
+            f"not {robot.name!r}"
+        )
     dt = config.dt
     times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
     n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
@@ -472,7 +500,13 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
                 next_frame = last + 1
             command, info = controller.tick(t, state)
             tick_us = (time.perf_counter_ns() - t0) / 1e3
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
+            angles = dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+            if robot_ik and info.mode != "ease" and info.targets:  # the arms: ALMotion.setPositions
+                for chain in ARM_CHAINS:
+                    for name in nao.joint_names(chain):
+                        del angles[name]
+                robot.set_positions({c: info.targets[c] for c in ARM_CHAINS})  # type: ignore[attr-defined]
+            robot.command(angles)
             if realtime:
                 delay = wall0 + t + dt - time.perf_counter()
                 if delay > 0:

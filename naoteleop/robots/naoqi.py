@@ -6,7 +6,9 @@ Only NAOqi's documented API is used:
 
 * ``ALMotion``: ``wakeUp``, ``rest``, ``setAngles(names, angles,
   fractionMaxSpeed)``, ``getAngles(names, useSensors)``, ``getBodyNames("Body")``,
-  ``getLimits("Body")``;
+  ``getLimits("Body")``; with ``--solver naoqi`` also ``setPositions(chain, FRAME_TORSO,
+  [x, y, z, 0, 0, 0], fractionMaxSpeed, 7)`` (:meth:`NaoqiRobot.set_positions`: the robot's own
+  Cartesian control, position only);
 * ``ALMemory``: ``getListData(keys)`` for ``Device/SubDeviceList/InertialSensor/Angle{X,Y}/Sensor/Value``
   [rad] and the eight ``Device/SubDeviceList/{L,R}Foot/FSR/<name>/Sensor/Value`` [kg];
 * ``ALAutonomousLife``: ``getState``, ``setState("disabled")`` (where the service exists), so
@@ -89,6 +91,10 @@ FSR_KEYS: tuple[str, ...] = tuple(fsr_key(side, s) for side in ("L", "R") for s 
 """The eight FSR keys: the left foot's four (in :data:`naoteleop.nao.FSR_NAMES` order), then the right's."""
 
 SENSOR_KEYS: tuple[str, ...] = (*INERTIAL_KEYS, *FSR_KEYS)
+
+FRAME_TORSO = 0  # ALMotion's frame constants
+AXIS_MASK_VEL = 7  # x, y and z: position only
+EFFECTORS: tuple[str, ...] = ("Head", "LArm", "RArm", "LLeg", "RLeg", "Torso")
 
 DEFAULT_PORT = {"tcp": 9559, "tcps": 9503}
 QI_SETTLE_S = 0.1  # [s] libqi's asynchronous teardown after Session.close
@@ -226,6 +232,8 @@ class NaoqiRobot(Robot):
         """How many commands were merged into a later ``setAngles`` because one was in flight."""
         self.sent_count = 0
         """How many ``setAngles`` calls were sent."""
+        self.positions_sent_count = 0
+        """How many ``setPositions`` calls were sent."""
 
         self._qi = _import_qi()
         self._lock = threading.Lock()
@@ -237,6 +245,10 @@ class NaoqiRobot(Robot):
         self._pending_fraction = self.fraction_max_speed
         self._command_future: Any = None
         self._command_sent_at = 0.0
+        self._pending_positions: dict[str, list[float]] = {}
+        self._positions_fraction = self.fraction_max_speed
+        self._position_futures: list[Any] = []
+        self._positions_sent_at = 0.0
         self._state_futures: tuple[Any, Any] | None = None
         self._state_sent_at = 0.0
         self._next_tick: float | None = None
@@ -403,6 +415,7 @@ class NaoqiRobot(Robot):
                 raise self._failure("reading the sensors", exc) from None
             self._state_sent_at = now
         self._flush()
+        self._flush_positions()
 
     def read(self) -> RobotState:
         """The latest state fetched in the background (never waits for the network).
@@ -455,7 +468,8 @@ class NaoqiRobot(Robot):
         The first command calls :meth:`wake_up` unless it was called already (that call
         blocks for the wake-up and the start posture). Non-finite values are
         refused (:class:`InvalidInputError`, nothing is sent); out-of-limit values are clipped.
-        The speed fraction sent is ``min(fraction_max_speed, self.fraction_max_speed)``.
+        The speed fraction sent is ``min(fraction_max_speed, self.fraction_max_speed)``. An unsent
+        :meth:`set_positions` target of a chain named here is dropped (the latest command wins).
         """
         self._check_link()
         if not (0.0 < fraction_max_speed <= 1.0):
@@ -473,6 +487,9 @@ class NaoqiRobot(Robot):
             return
         if not self._awake:
             self.wake_up()
+        for effector in list(self._pending_positions):  # joint targets supersede a chain's unsent position
+            if any(name in checked for name in NAOQI_CHAINS.get(effector, ())):
+                del self._pending_positions[effector]
         self._pending.update(checked)
         self._pending_fraction = min(float(fraction_max_speed), self.fraction_max_speed)
         self._flush()
@@ -501,12 +518,77 @@ class NaoqiRobot(Robot):
         self._command_sent_at = time.monotonic()
         self.sent_count += 1
 
+    def set_positions(self, targets: Mapping[str, Sequence[float]], fraction_max_speed: float = 1.0) -> None:
+        """Send effector position targets {effector: (x, y, z) in FRAME_TORSO [m]} to the robot's
+        own Cartesian control without waiting: one ``ALMotion.setPositions(effector, FRAME_TORSO,
+        [x, y, z, 0, 0, 0], fractionMaxSpeed, 7)`` each (position only; a new target interrupts
+        the previous one, as NAOqi does). While calls are in flight, later targets are merged
+        (the latest of each effector wins), and unsent joint targets of the effector's chain are
+        dropped. ``fractionMaxSpeed`` is capped as for :meth:`command`.
+        """
+        self._check_link()
+        if not (0.0 < fraction_max_speed <= 1.0):
+            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        checked: dict[str, list[float]] = {}
+        for effector, xyz in targets.items():
+            if effector not in EFFECTORS:
+                raise UnknownNameError("effector", str(effector), EFFECTORS)
+            values = [float(v) for v in xyz]
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise InvalidInputError(f"position target of {effector} is not 3 finite numbers: {values}")
+            checked[effector] = values
+        if not checked:
+            return
+        if not self._awake:
+            self.wake_up()
+        for effector in checked:  # a Cartesian target supersedes unsent joint targets of its chain
+            for name in NAOQI_CHAINS.get(effector, ()):
+                self._pending.pop(name, None)
+        self._pending_positions.update(checked)
+        self._positions_fraction = min(float(fraction_max_speed), self.fraction_max_speed)
+        self._flush_positions()
+
+    def _flush_positions(self) -> None:
+        if self._position_futures:
+            if not all(f.isFinished() for f in self._position_futures):
+                if self._pending_positions:
+                    self.coalesced_count += 1
+                if time.monotonic() - self._positions_sent_at > self.reply_timeout_s:
+                    raise self._lost_error(f"setPositions unanswered for {self.reply_timeout_s:g} s")
+                return
+            futures, self._position_futures = self._position_futures, []
+            for future in futures:
+                if future.hasError():
+                    raise self._failure("ALMotion.setPositions", future.error())
+        if not self._pending_positions:
+            return
+        pending, self._pending_positions = self._pending_positions, {}
+        try:
+            for effector, (x, y, z) in pending.items():
+                self._position_futures.append(
+                    self._motion.setPositions(
+                        effector,
+                        FRAME_TORSO,
+                        [x, y, z, 0.0, 0.0, 0.0],
+                        self._positions_fraction,
+                        AXIS_MASK_VEL,
+                        _async=True,
+                    )
+                )
+        except RuntimeError as exc:
+            raise self._failure("ALMotion.setPositions", exc) from None
+        self._positions_sent_at = time.monotonic()
+        self.positions_sent_count += len(pending)
+
     def _drain_commands(self) -> None:
-        """Drop unsent targets and wait (bounded) for the call in flight."""
+        """Drop unsent targets and wait (bounded) for the calls in flight."""
         self._pending = {}
+        self._pending_positions = {}
         future, self._command_future = self._command_future, None
-        if future is not None:
-            _wait(future, self.reply_timeout_s)
+        futures, self._position_futures = self._position_futures, []
+        for f in [future, *futures]:
+            if f is not None:
+                _wait(f, self.reply_timeout_s)
 
     def advance(self, dt: float) -> None:
         """Wait until the next tick, ``dt`` [s] after the previous one, on the monotonic clock

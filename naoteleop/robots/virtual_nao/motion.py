@@ -1,0 +1,489 @@
+"""The virtual ALMotion: stiffness, joint control, Cartesian control, whole-body balancer, walking.
+
+NAOqi 2.8 method names and argument lists. Joint control and the Cartesian calls are described in
+the package docstring and :mod:`~naoteleop.robots.virtual_nao.cartesian`; the whole-body balancer
+in :mod:`~naoteleop.robots.virtual_nao.wholebody`; walking in
+:mod:`~naoteleop.robots.virtual_nao.locomotion`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from naoteleop import nao
+from naoteleop.robots.naoqi import NAOQI_BODY_NAMES, NAOQI_CHAINS, joint_names
+from naoteleop.robots.virtual_nao import cartesian, locomotion, wholebody
+from naoteleop.robots.virtual_nao.core import (
+    BLOCKING_TIMEOUT_S,
+    Core,
+    NaoqiError,
+    Schedule,
+    as_list,
+    check_times,
+    fraction,
+    listify,
+    not_available,
+    qi,
+    served,
+)
+from naoteleop.robots.virtual_nao.postures import REST_SPEED, current_posture, go_to_posture
+
+S = "ALMotion"
+
+
+def _names(names: Any) -> list[str]:
+    try:
+        return joint_names(names)
+    except Exception as exc:  # UnknownNameError: one line with the valid names
+        raise NaoqiError(str(exc)) from None
+
+
+def _angles_now(core: Core, use_sensors: bool) -> dict[str, float]:
+    source = core.sensed if use_sensors else core.command
+    return dict(zip(NAOQI_BODY_NAMES, source.tolist(), strict=True))
+
+
+def _effector_list(names: Any) -> list[str]:
+    return [names] if isinstance(names, str) else [str(n) for n in names]
+
+
+def _per_effector(values: Any, count: int, depth: int) -> list[Any]:
+    """One entry per effector: ``values`` is one entry (nesting ``depth``) or a list of ``count``."""
+
+    def nesting(v: Any) -> int:
+        d = 0
+        while isinstance(v, (list, tuple)) and v:
+            d, v = d + 1, v[0]
+        return d
+
+    if nesting(values) == depth:
+        return [values] * count if count > 1 and depth == 0 else [values]
+    items = list(values)
+    if len(items) != count:
+        raise NaoqiError(f"{len(items)} entries for {count} effectors")
+    return items
+
+
+@qi.multiThreaded()
+class ALMotion:
+    """The virtual ALMotion (NAOqi 2.8 method names and arguments)."""
+
+    def __init__(self, core: Core) -> None:
+        self.core = core
+        self.walk = locomotion.Walk(core)
+        self.wb = wholebody.WholeBody(core)
+
+    # --- stiffness ---------------------------------------------------------------------------
+
+    @served(S)
+    def wakeUp(self) -> None:
+        """Stiffness on; a resting (crouched) NAO stands up to StandInit through an interpolation."""
+        self.core.log(S, "wakeUp")
+        with self.core.lock:
+            limp = self.core.stiffness <= 0.0
+            self.core.command = np.where(limp, self.core.sensed, self.core.command)
+            self.core.stiffness[:] = 1.0
+            self.core.target = self.core.command.copy()
+        if current_posture(self.core, tolerance_rad=0.15) == "Crouch":
+            go_to_posture(self.core, "StandInit", REST_SPEED)
+
+    @served(S)
+    def rest(self) -> None:
+        """Stop walking, go to Crouch (blocking), then stiffness 0."""
+        self.core.log(S, "rest")
+        self.walk.stop()
+        self.wb.disable()
+        go_to_posture(self.core, "Crouch", REST_SPEED)
+        with self.core.lock:
+            self.core.stiffness[:] = 0.0
+
+    @served(S)
+    def robotIsWakeUp(self) -> bool:
+        self.core.log(S, "robotIsWakeUp")
+        with self.core.lock:
+            return bool(np.any(self.core.stiffness > 0.0))
+
+    @served(S)
+    def setStiffnesses(self, names: Any, stiffnesses: Any) -> None:
+        self.core.log(S, "setStiffnesses", names, stiffnesses)
+        self._set_stiffnesses(names, stiffnesses)
+
+    def _set_stiffnesses(self, names: Any, stiffnesses: Any) -> None:
+        joints = _names(names)
+        values = as_list(stiffnesses, len(joints), "setStiffnesses")
+        if not all(math.isfinite(v) for v in values):
+            raise NaoqiError(f"stiffnesses must be finite, got {values}")
+        with self.core.lock:
+            for n, v in zip(joints, values, strict=True):
+                self.core.stiffness[self.core.index[n]] = min(max(v, 0.0), 1.0)
+
+    @served(S)
+    def stiffnessInterpolation(self, names: Any, stiffnessLists: Any, timeLists: Any) -> None:
+        """Simplified: waits the last time of the (first) list, then sets the final stiffnesses."""
+        self.core.log(S, "stiffnessInterpolation", names, stiffnessLists, timeLists)
+        joints = _names(names)
+        finals = [v[-1] if isinstance(v, list) else v for v in listify(stiffnessLists, len(joints))]
+        times = timeLists if isinstance(timeLists, list) else [timeLists]
+        last = times[0] if times and isinstance(times[0], list) else times
+        duration = float(last[-1]) if last else 0.0
+        self.core.sleep_sim(min(max(duration, 0.0), BLOCKING_TIMEOUT_S))
+        self._set_stiffnesses(joints, [float(v) for v in finals])
+
+    @served(S)
+    def getStiffnesses(self, names: Any) -> list[float]:
+        self.core.log(S, "getStiffnesses", names)
+        joints = _names(names)
+        with self.core.lock:
+            return [float(self.core.stiffness[self.core.index[n]]) for n in joints]
+
+    # --- joint control -----------------------------------------------------------------------
+
+    @served(S)
+    def setAngles(self, names: Any, angles: Any, fractionMaxSpeed: Any) -> None:
+        """Non-blocking: new targets for the stiff joints (joints with stiffness 0 ignore it)."""
+        t = self.core.log(S, "setAngles", names, angles, fractionMaxSpeed)
+        self._set_angles("setAngles", t, names, angles, fractionMaxSpeed)
+
+    def _set_angles(self, method: str, t: int, names: Any, angles: Any, fraction_max_speed: Any) -> None:
+        joints = _names(names)
+        speed = fraction(fraction_max_speed)
+        wanted = as_list(angles, len(joints), method)
+        with self.core.lock:
+            values = self.core.checked(method, joints, wanted, t)
+            self.core.set_targets(joints, values, speed)
+
+    @served(S)
+    def changeAngles(self, names: Any, changes: Any, fractionMaxSpeed: Any) -> None:
+        """Non-blocking: targets = current command angles + ``changes``."""
+        t = self.core.log(S, "changeAngles", names, changes, fractionMaxSpeed)
+        joints = _names(names)
+        speed = fraction(fractionMaxSpeed)
+        deltas = as_list(changes, len(joints), "changeAngles")
+        with self.core.lock:
+            wanted = [
+                float(self.core.command[self.core.index[n]]) + d for n, d in zip(joints, deltas, strict=True)
+            ]
+            values = self.core.checked("changeAngles", joints, wanted, t)
+            self.core.set_targets(joints, values, speed)
+
+    @served(S)
+    def angleInterpolation(self, names: Any, angleLists: Any, timeLists: Any, isAbsolute: Any) -> None:
+        """Blocking: each joint passes its keys at their times (within its velocity limit)."""
+        t = self.core.log(S, "angleInterpolation", names, angleLists, timeLists, isAbsolute)
+        joints = _names(names)
+        schedule: Schedule = {}
+        with self.core.lock:
+            for n, angles, times in zip(joints, listify(angleLists, len(joints)),
+                                        listify(timeLists, len(joints)), strict=True):  # fmt: skip
+                a = [float(v) for v in (angles if isinstance(angles, list) else [angles])]
+                ts = [float(v) for v in (times if isinstance(times, list) else [times])]
+                if len(a) != len(ts):
+                    raise NaoqiError(f"{n}: {len(a)} angles for {len(ts)} times")
+                check_times(n, ts)
+                base = 0.0 if isAbsolute else float(self.core.command[self.core.index[n]])
+                absolute = self.core.checked("angleInterpolation", [n] * len(a), [base + v for v in a], t)
+                schedule[n] = list(zip(ts, absolute, strict=True))
+        self.core.run_schedule(schedule)
+
+    @served(S)
+    def angleInterpolationWithSpeed(self, names: Any, targetAngles: Any, maxSpeedFraction: Any) -> None:
+        """Blocking setAngles (a scalar, a list, or a one-element list per joint)."""
+        t = self.core.log(S, "angleInterpolationWithSpeed", names, targetAngles, maxSpeedFraction)
+        self._set_angles("angleInterpolationWithSpeed", t, names, targetAngles, maxSpeedFraction)
+        self.core.wait_reached(_names(names))
+
+    @served(S)
+    def getAngles(self, names: Any, useSensors: Any) -> list[float]:
+        """Sensed angles (``useSensors`` true) or ALMotion's command angles [rad]."""
+        self.core.log(S, "getAngles", names, useSensors)
+        joints = _names(names)
+        with self.core.lock:
+            source = self.core.sensed if useSensors else self.core.command
+            return [float(source[self.core.index[n]]) for n in joints]
+
+    @served(S)
+    def killAll(self) -> None:
+        """Stops every joint where its command is now (stiffness unchanged) and the walk."""
+        self.core.log(S, "killAll")
+        self.walk.stop()
+        with self.core.lock:
+            self.core.target = self.core.command.copy()
+
+    # --- Cartesian control -------------------------------------------------------------------
+
+    @served(S)
+    def getPosition(self, name: Any, frame: Any, useSensorValues: Any) -> list[float]:
+        """``[x, y, z, wx, wy, wz]`` of an effector in ``frame`` [m, rad]."""
+        self.core.log(S, "getPosition", name, frame, useSensorValues)
+        return cartesian.position6d(self._pose(name, frame, useSensorValues))
+
+    @served(S)
+    def getTransform(self, name: Any, frame: Any, useSensorValues: Any) -> list[float]:
+        """The effector's 4 x 4 pose in ``frame``, 16 floats row by row."""
+        self.core.log(S, "getTransform", name, frame, useSensorValues)
+        return [float(v) for v in self._pose(name, frame, useSensorValues).reshape(-1)]
+
+    def _pose(self, name: Any, frame: Any, use_sensors: Any) -> np.ndarray:
+        effector = cartesian.check_effector(name)
+        space = cartesian.check_frame(frame)
+        with self.core.lock:
+            angles = _angles_now(self.core, bool(use_sensors))
+            base = self.core.base_pose.copy()
+        return cartesian.pose_in_frame(effector, space, angles, base)
+
+    @served(S)
+    def setPositions(
+        self, names: Any, frame: Any, position: Any, fractionMaxSpeed: Any, axisMask: Any
+    ) -> None:
+        """Non-blocking: each effector heads for its 6D position (the matrix IK, joint and speed
+        limits); a new call interrupts the previous one."""
+        self.core.log(S, "setPositions", names, frame, position, fractionMaxSpeed, axisMask)
+        self._set_cartesian(names, frame, position, fractionMaxSpeed, axisMask, cartesian.transform_from_6d)
+
+    @served(S)
+    def setTransforms(
+        self, names: Any, frame: Any, transform: Any, fractionMaxSpeed: Any, axisMask: Any
+    ) -> None:
+        """Non-blocking, as setPositions, with 12 or 16 floats (a 4 x 4 pose row by row)."""
+        self.core.log(S, "setTransforms", names, frame, transform, fractionMaxSpeed, axisMask)
+        self._set_cartesian(
+            names, frame, transform, fractionMaxSpeed, axisMask, cartesian.transform_from_list
+        )
+
+    def _set_cartesian(self, names: Any, frame: Any, values: Any, speed: Any, mask: Any, parse: Any) -> None:
+        effectors = [cartesian.check_effector(n, controlled=True) for n in _effector_list(names)]
+        space = cartesian.check_frame(frame)
+        f = fraction(speed)
+        targets = [parse(v) for v in _per_effector(values, len(effectors), 1)]
+        masks = [int(m) for m in _per_effector(mask, len(effectors), 0)]
+        with self.core.lock:
+            angles = _angles_now(self.core, False)
+            base = self.core.base_pose.copy()
+        solved = {
+            chain: cartesian.solve_position(chain, target, space, m, angles, base)
+            for chain, target, m in zip(effectors, targets, masks, strict=True)
+        }
+        with self.core.lock:
+            for chain, q in solved.items():
+                self.core.set_targets(nao.joint_names(chain), q.tolist(), f)
+
+    @served(S)
+    def positionInterpolations(
+        self, effectorNames: Any, frame: Any, paths: Any, axisMasks: Any, relativeTimes: Any
+    ) -> None:
+        """Blocking: each effector passes its 6D positions at the given times."""
+        self.core.log(S, "positionInterpolations", effectorNames, frame, paths, axisMasks, relativeTimes)
+        self._interpolate(
+            effectorNames, frame, paths, axisMasks, relativeTimes, 1, cartesian.transform_from_6d
+        )
+
+    @served(S)
+    def transformInterpolations(
+        self, effectorNames: Any, frame: Any, paths: Any, axisMasks: Any, relativeTimes: Any
+    ) -> None:
+        """Blocking: each effector passes its transforms (12 or 16 floats) at the given times."""
+        self.core.log(S, "transformInterpolations", effectorNames, frame, paths, axisMasks, relativeTimes)
+        self._interpolate(
+            effectorNames, frame, paths, axisMasks, relativeTimes, 1, cartesian.transform_from_list
+        )
+
+    def _interpolate(
+        self, names: Any, frame: Any, paths: Any, masks: Any, times: Any, depth: int, parse: Any
+    ) -> None:
+        effectors = [cartesian.check_effector(n, controlled=True) for n in _effector_list(names)]
+        space = cartesian.check_frame(frame)
+        count = len(effectors)
+        # a path is one pose (depth 1) or a list of poses (depth 2); one path per effector
+        path_list = _per_effector(paths, count, depth + 1) if count > 1 else [paths]
+        mask_list = [int(m) for m in _per_effector(masks, count, 0)]
+        time_list = _per_effector(times, count, 1) if count > 1 else [times]
+        with self.core.lock:
+            angles = _angles_now(self.core, False)
+            base = self.core.base_pose.copy()
+        schedule: Schedule = {}
+        for chain, path, mask, ts in zip(effectors, path_list, mask_list, time_list, strict=True):
+            poses = [path] if path and not isinstance(path[0], (list, tuple)) else list(path)
+            key_times = [float(v) for v in (ts if isinstance(ts, (list, tuple)) else [ts])]
+            if len(poses) != len(key_times):
+                raise NaoqiError(f"{chain}: {len(poses)} poses for {len(key_times)} times")
+            check_times(chain, key_times)
+            keys: list[list[float]] = []
+            start = dict(angles)
+            for pose in poses:
+                q = cartesian.solve_position(chain, parse(pose), space, mask, start, base)
+                start.update(zip(nao.joint_names(chain), q.tolist(), strict=True))
+                keys.append(q.tolist())
+            for j, joint in enumerate(nao.joint_names(chain)):
+                schedule[joint] = [(key_times[k], keys[k][j]) for k in range(len(keys))]
+        with self.core.lock:
+            for joint in schedule:
+                if self.core.stiffness[self.core.index[joint]] <= 0.0:
+                    raise NaoqiError(f"{joint} has stiffness 0: call wakeUp first")
+        self.core.run_schedule(schedule)
+
+    # --- whole-body balancer -----------------------------------------------------------------
+
+    @served(S)
+    def wbEnable(self, isEnabled: Any) -> None:
+        self.core.log(S, "wbEnable", isEnabled)
+        self.wb.enable(bool(isEnabled))
+
+    @served(S)
+    def wbFootState(self, stateName: Any, supportLeg: Any) -> None:
+        self.core.log(S, "wbFootState", stateName, supportLeg)
+        self.wb.foot_state(str(stateName), str(supportLeg))
+
+    @served(S)
+    def wbEnableBalanceConstraint(self, isEnable: Any, supportLeg: Any) -> None:
+        self.core.log(S, "wbEnableBalanceConstraint", isEnable, supportLeg)
+        self.wb.balance_constraint(bool(isEnable), str(supportLeg))
+
+    @served(S)
+    def wbGoToBalance(self, supportLeg: Any, duration: Any) -> None:
+        self.core.log(S, "wbGoToBalance", supportLeg, duration)
+        self.wb.go_to_balance(str(supportLeg), float(duration))
+
+    @served(S)
+    def wbEnableEffectorControl(self, effectorName: Any, isEnabled: Any) -> None:
+        self.core.log(S, "wbEnableEffectorControl", effectorName, isEnabled)
+        self.wb.effector_control(str(effectorName), bool(isEnabled))
+
+    @served(S)
+    def wbSetEffectorControl(self, effectorName: Any, targetCoordinate: Any) -> None:
+        self.core.log(S, "wbSetEffectorControl", effectorName, targetCoordinate)
+        self.wb.set_effector(str(effectorName), targetCoordinate)
+
+    @served(S)
+    def wbEnableEffectorOptimization(self, effectorName: Any, isActive: Any) -> None:
+        self.core.log(S, "wbEnableEffectorOptimization", effectorName, isActive)
+        self.wb.effector_optimization(str(effectorName), bool(isActive))
+
+    # --- locomotion --------------------------------------------------------------------------
+
+    @served(S)
+    def moveInit(self) -> None:
+        """Prepares the walk: StandInit if the robot is not standing there."""
+        self.core.log(S, "moveInit")
+        self.walk.refuse_without_gait("moveInit")
+        if current_posture(self.core) != "StandInit":
+            go_to_posture(self.core, "StandInit", 0.5)
+
+    @served(S)
+    def moveTo(self, *args: Any) -> None:
+        """Blocking: ``moveTo(x, y, theta[, moveConfig])`` [m, m, rad] in FRAME_ROBOT, or
+        ``moveTo([[x, y, theta], ...][, moveConfig])``."""
+        self.core.log(S, "moveTo", *args)
+        self.walk.move_to(args)
+
+    @served(S)
+    def move(self, *args: Any) -> None:
+        """Non-blocking: ``move(x, y, theta[, moveConfig])`` velocities [m/s, m/s, rad/s] in FRAME_ROBOT."""
+        self.core.log(S, "move", *args)
+        self.walk.move(args, normalized=False)
+
+    @served(S)
+    def moveToward(self, *args: Any) -> None:
+        """Non-blocking: ``moveToward(x, y, theta[, moveConfig])`` normalized velocities in [-1, 1]."""
+        self.core.log(S, "moveToward", *args)
+        self.walk.move(args, normalized=True)
+
+    @served(S)
+    def stopMove(self) -> None:
+        self.core.log(S, "stopMove")
+        self.walk.stop()
+
+    @served(S)
+    def moveIsActive(self) -> bool:
+        self.core.log(S, "moveIsActive")
+        return self.walk.active()
+
+    @served(S)
+    def waitUntilMoveIsFinished(self) -> None:
+        self.core.log(S, "waitUntilMoveIsFinished")
+        self.walk.wait_finished()
+
+    @served(S)
+    def getRobotPosition(self, useSensors: Any) -> list[float]:
+        """``[x, y, theta]`` of FRAME_ROBOT in FRAME_WORLD [m, m, rad]."""
+        self.core.log(S, "getRobotPosition", useSensors)
+        with self.core.lock:
+            return [float(v) for v in self.core.base_pose]
+
+    @served(S)
+    def getRobotVelocity(self) -> list[float]:
+        """``[vx, vy, vtheta]`` in FRAME_ROBOT [m/s, m/s, rad/s]."""
+        self.core.log(S, "getRobotVelocity")
+        return self.walk.velocity()
+
+    @served(S)
+    def getMoveConfig(self, config: Any) -> list[list[Any]]:
+        """The move config (``"Max"``, ``"Min"`` or ``"Default"``) as ``[[name, value], ...]``."""
+        self.core.log(S, "getMoveConfig", config)
+        return locomotion.move_config(str(config))
+
+    # --- general tools -----------------------------------------------------------------------
+
+    @served(S)
+    def getBodyNames(self, name: Any) -> list[str]:
+        self.core.log(S, "getBodyNames", name)
+        if name == "Chains":
+            return list(NAOQI_CHAINS)
+        return _names(name)
+
+    @served(S)
+    def getJointNames(self, name: Any) -> list[str]:
+        """The deprecated name of getBodyNames."""
+        self.core.log(S, "getJointNames", name)
+        if name == "Chains":
+            return list(NAOQI_CHAINS)
+        return _names(name)
+
+    @served(S)
+    def getLimits(self, name: Any) -> list[list[float]]:
+        """[[minAngle, maxAngle, maxVelocity, maxTorque], ...] [rad, rad, rad/s, N m] per joint."""
+        self.core.log(S, "getLimits", name)
+        return [
+            [nao.JOINTS[n].lower, nao.JOINTS[n].upper, nao.JOINTS[n].velocity, nao.JOINTS[n].effort]
+            for n in _names(name)
+        ]
+
+    @served(S)
+    def getSummary(self) -> str:
+        """NAOqi's summary text: the joints' stiffness, command and sensor angles, and the tasks."""
+        self.core.log(S, "getSummary")
+        core = self.core
+        with core.lock:
+            rows = [
+                f"  {n:<16}{core.stiffness[i]:>9.2f}{core.command[i]:>11.2f}{core.sensed[i]:>10.2f}"
+                for i, n in enumerate(NAOQI_BODY_NAMES)
+            ]
+        tasks = "  Walk" if self.walk.active() else "  (none)"
+        return (
+            "---------------------- Model ----------------------\n"
+            "  Type:                         naoH25\n  Version:                      VERSION_50\n"
+            "---------------------- Joints ---------------------\n"
+            "  Name              Stiffness    Command    Sensor\n" + "\n".join(rows) + "\n"
+            "---------------------- Tasks ----------------------\n" + tasks + "\n"
+        )
+
+
+ALMOTION_NOT_SERVED: tuple[str, ...] = (
+    "setFootSteps", "setFootStepsWithSpeed", "getFootSteps", "getNextRobotPosition", "getRobotPosition2D",
+    "setCollisionProtectionEnabled", "getCollisionProtectionEnabled",
+    "setExternalCollisionProtectionEnabled", "setFallManagerEnabled", "getFallManagerEnabled",
+    "setSmartStiffnessEnabled", "getSmartStiffnessEnabled", "setBreathEnabled", "getBreathEnabled",
+    "setIdlePostureEnabled", "setMoveArmsEnabled", "getMoveArmsEnabled", "angleInterpolationBezier",
+    "getTaskList", "areResourcesAvailable", "killTask", "killTasksUsingResources", "killMove", "getCOM",
+    "getSensorNames", "setMotionConfig", "updateTrackerTarget", "setDiagnosisEffectEnabled",
+    "positionInterpolation", "transformInterpolation", "setPosition", "setTransform", "changePosition",
+    "changeTransform", "getWalkArmsEnabled", "setWalkArmsEnabled", "setWalkTargetVelocity", "walkTo",
+    "walkInit", "closeHand", "openHand", "wbSetEffectorControlNumber",
+)  # fmt: skip
+"""Documented ALMotion methods the virtual NAO does not serve: they answer "not available"."""
+
+for _name in ALMOTION_NOT_SERVED:
+    setattr(ALMotion, _name, not_available(S, _name))
+del _name
