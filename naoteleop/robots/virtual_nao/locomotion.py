@@ -93,7 +93,7 @@ class Walk:
         core.step_hooks.append(self._step)
 
     def refuse_without_gait(self, method: str) -> None:
-        if self.core.robot.name != "kinematic":
+        if self.core.robot.has_contacts:  # a physical NAO: walking needs a gait
             raise NaoqiError(
                 f"walking is not available with --physics: naoteleop has no gait for the MuJoCo NAO "
                 f"({method} refused; the kinematic virtual NAO walks)"

@@ -52,7 +52,7 @@ class Inertial:
 
     def _angles(self) -> np.ndarray:
         c = self.core
-        return np.array([float(c.state.torso_angle_x), torso_pitch(c), float(c.base_pose[2])])
+        return np.array([float(c.state.torso_angle_x or 0.0), torso_pitch(c), float(c.base_pose[2])])
 
     def _step(self, dt: float) -> None:
         now = self._angles()
@@ -112,7 +112,7 @@ def memory_value(core: Core, inertial: Inertial, key: str) -> Any:
         and (key in FSR_KEYS or "/TotalWeight/" in key)
     ):
         side = parts[2][0]
-        if core.robot.name == "kinematic":
+        if not core.robot.has_contacts:  # the kinematic NAO: from where the CoM is
             values = kinematic_fsr_kg(core)
         else:
             values = {}

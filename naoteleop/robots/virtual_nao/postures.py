@@ -187,7 +187,7 @@ def posture_vector(name: str) -> np.ndarray:
 
 def torso_pitch(core: Core) -> float:
     """The torso pitch the inertial unit reads [rad] (under the lock)."""
-    return float(core.state.torso_angle_y) + core.posture_pitch
+    return float(core.state.torso_angle_y or 0.0) + core.posture_pitch
 
 
 def current_posture(core: Core, tolerance_rad: float = POSTURE_TOLERANCE_RAD) -> str:
@@ -196,7 +196,7 @@ def current_posture(core: Core, tolerance_rad: float = POSTURE_TOLERANCE_RAD) ->
     with core.lock:
         sensed = core.sensed.copy()
         pitch = torso_pitch(core)
-        roll = float(core.state.torso_angle_x)
+        roll = float(core.state.torso_angle_x or 0.0)
     best, best_error = "Unknown", math.inf
     for name, posture in PREDEFINED.items():
         error = float(np.max(np.abs(sensed - posture_vector(name))))
@@ -210,14 +210,14 @@ def go_to_posture(core: Core, name: str, speed_fraction: float) -> bool:
     """Interpolate to posture ``name`` (blocking) and say honestly whether the robot got there."""
     posture = PREDEFINED[name]
     core.go_to(POSTURES[name], speed_fraction)
-    if core.robot.name == "kinematic":
+    if not core.robot.has_imu:
         with core.lock:  # no physics to find the torso's inclination: the posture gives it
             core.posture_pitch = posture.torso_pitch_rad
     core.sleep_sim(0.3)  # let the body settle before judging
     with core.lock:
         error = float(np.max(np.abs(core.sensed - posture_vector(name))))
         pitch = torso_pitch(core)
-        roll = float(core.state.torso_angle_x)
+        roll = float(core.state.torso_angle_x or 0.0)
         fell = bool(core.state.fell) and posture.family in ("Standing", "Crouching")
     upright = abs(pitch - posture.torso_pitch_rad) <= TORSO_TOLERANCE_RAD and abs(roll) <= TORSO_TOLERANCE_RAD
     return error <= REACHED_TOLERANCE_RAD and upright and not fell

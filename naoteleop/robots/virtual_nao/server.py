@@ -83,7 +83,7 @@ def _make_backend(physics: bool) -> Robot:
 
         return KinematicRobot(initial=POSTURES["Crouch"])
     try:
-        from naoteleop.robots.base import make_robot
+        from naoteleop.robots import make_robot
 
         return make_robot("mujoco", initial=POSTURES["Crouch"])
     except ModuleNotFoundError as exc:

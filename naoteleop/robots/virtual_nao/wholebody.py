@@ -59,8 +59,8 @@ class WholeBody:
         if not (self.enabled and self.balance_on and self.balancer is not None):
             return
         tilt: tuple[float | None, float | None] = (None, None)
-        if self.core.robot.name != "kinematic":
-            tilt = (float(self.core.state.torso_angle_x), float(self.core.state.torso_angle_y))
+        if self.core.state.tilt is not None:
+            tilt = self.core.state.tilt
         out = self.balancer.update(self._angles(), SUPPORT_OF_LEG[self.support_leg], None, *tilt)
         self.last_support = out.support
         free = {leg for leg, state in self.foot.items() if state == "Free" and self.support_leg != "Legs"}
