@@ -257,14 +257,20 @@ class Core:
         return False
 
     def go_to(self, angles: dict[str, float], speed_fraction: float) -> bool:
-        """Stiffen the body, move every joint to ``angles`` at ``speed_fraction``; blocks until
-        the commands get there (True) or the timeout."""
+        """Stiffen the body and interpolate every joint to ``angles`` in joint space, all arriving
+        together (the slowest joint at ``speed_fraction`` of its velocity limit sets the duration,
+        the others go slower: a straight line between the postures, as a posture interpolation
+        is); blocks until the commands get there (True) or the timeout."""
         with self.lock:
             self.stiffness[:] = 1.0
             names = list(angles)
-            idx = [self.index[n] for n in names]
+            idx = np.array([self.index[n] for n in names])
             values = np.clip([angles[n] for n in names], self.lower[idx], self.upper[idx])
-            self.set_targets(names, values.tolist(), speed_fraction)
+            distance = np.abs(values - self.command[idx])
+            duration = float(np.max(distance / (self.speed[idx] * speed_fraction), initial=0.0))
+            fractions = distance / (self.speed[idx] * duration) if duration > 0 else np.ones(len(idx))
+            for name, value, f in zip(names, values.tolist(), fractions.tolist(), strict=True):
+                self.set_targets([name], [value], min(max(f, 1e-4), 1.0))
         return self.wait_reached(names)
 
     def run_schedule(self, schedule: Schedule) -> None:

@@ -93,6 +93,8 @@ def kinematic_fsr_kg(core: Core) -> dict[str, float]:
         xs, ys = polygon[:, 0], polygon[:, 1]
         front = min(max((local[0] - xs.min()) / (xs.max() - xs.min()), 0.0), 1.0)
         left = min(max((local[1] - ys.min()) / (ys.max() - ys.min()), 0.0), 1.0)
+        if 0.05 < share < 0.95:  # on both feet each sole presses about evenly across its width
+            left = 0.5
         weight = nao.TOTAL_MASS * share
         for sensor, (x, y) in zip(nao.FSR_NAMES, polygon.tolist(), strict=True):
             fx = front if x >= xs.mean() else 1.0 - front

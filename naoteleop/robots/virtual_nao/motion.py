@@ -50,21 +50,54 @@ def _effector_list(names: Any) -> list[str]:
     return [names] if isinstance(names, str) else [str(n) for n in names]
 
 
+def _nesting(value: Any) -> int:
+    """How deep lists nest in ``value`` along their first elements (a float: 0)."""
+    depth = 0
+    while isinstance(value, (list, tuple)) and value:
+        depth, value = depth + 1, value[0]
+    return depth
+
+
 def _per_effector(values: Any, count: int, depth: int) -> list[Any]:
-    """One entry per effector: ``values`` is one entry (nesting ``depth``) or a list of ``count``."""
-
-    def nesting(v: Any) -> int:
-        d = 0
-        while isinstance(v, (list, tuple)) and v:
-            d, v = d + 1, v[0]
-        return d
-
-    if nesting(values) == depth:
-        return [values] * count if count > 1 and depth == 0 else [values]
+    """One entry per effector: ``values`` is one entry (lists nested ``depth`` deep; a scalar
+    entry is shared by every effector) or a list of ``count`` entries."""
+    if _nesting(values) == depth:
+        if depth == 0:
+            return [values] * count
+        if count == 1:
+            return [values]
+        raise NaoqiError(f"one value for {count} effectors: give one per effector")
     items = list(values)
     if len(items) != count:
         raise NaoqiError(f"{len(items)} entries for {count} effectors")
     return items
+
+
+def _paths(paths: Any, count: int) -> list[list[Any]]:
+    """One path (a list of poses) per effector, from NAOqi's accepted forms: a pose, a path, or a
+    list of paths (or of poses, one per effector)."""
+    depth = _nesting(paths)
+    if count == 1:
+        while depth > 2 and len(paths) == 1:
+            paths, depth = paths[0], depth - 1
+        if depth in (1, 2):
+            return [[paths] if depth == 1 else list(paths)]
+    elif depth in (2, 3) and len(paths) == count:
+        return [[p] if depth == 2 else list(p) for p in paths]
+    raise NaoqiError(f"paths: expected a path (a list of poses) for each of the {count} effectors")
+
+
+def _times(times: Any, count: int) -> list[list[float]]:
+    """One list of times per effector (a scalar or a list for one effector)."""
+    depth = _nesting(times)
+    if count == 1:
+        while depth > 1 and len(times) == 1:
+            times, depth = times[0], depth - 1
+        if depth in (0, 1):
+            return [[float(times)] if depth == 0 else [float(t) for t in times]]
+    elif depth in (1, 2) and len(times) == count:
+        return [[float(t)] if depth == 1 else [float(v) for v in t] for t in times]
+    raise NaoqiError(f"times: expected a list of times for each of the {count} effectors")
 
 
 @qi.multiThreaded()
@@ -276,9 +309,7 @@ class ALMotion:
     ) -> None:
         """Blocking: each effector passes its 6D positions at the given times."""
         self.core.log(S, "positionInterpolations", effectorNames, frame, paths, axisMasks, relativeTimes)
-        self._interpolate(
-            effectorNames, frame, paths, axisMasks, relativeTimes, 1, cartesian.transform_from_6d
-        )
+        self._interpolate(effectorNames, frame, paths, axisMasks, relativeTimes, cartesian.transform_from_6d)
 
     @served(S)
     def transformInterpolations(
@@ -287,26 +318,21 @@ class ALMotion:
         """Blocking: each effector passes its transforms (12 or 16 floats) at the given times."""
         self.core.log(S, "transformInterpolations", effectorNames, frame, paths, axisMasks, relativeTimes)
         self._interpolate(
-            effectorNames, frame, paths, axisMasks, relativeTimes, 1, cartesian.transform_from_list
+            effectorNames, frame, paths, axisMasks, relativeTimes, cartesian.transform_from_list
         )
 
-    def _interpolate(
-        self, names: Any, frame: Any, paths: Any, masks: Any, times: Any, depth: int, parse: Any
-    ) -> None:
+    def _interpolate(self, names: Any, frame: Any, paths: Any, masks: Any, times: Any, parse: Any) -> None:
         effectors = [cartesian.check_effector(n, controlled=True) for n in _effector_list(names)]
         space = cartesian.check_frame(frame)
         count = len(effectors)
-        # a path is one pose (depth 1) or a list of poses (depth 2); one path per effector
-        path_list = _per_effector(paths, count, depth + 1) if count > 1 else [paths]
+        path_list = _paths(paths, count)
         mask_list = [int(m) for m in _per_effector(masks, count, 0)]
-        time_list = _per_effector(times, count, 1) if count > 1 else [times]
+        time_list = _times(times, count)
         with self.core.lock:
             angles = _angles_now(self.core, False)
             base = self.core.base_pose.copy()
         schedule: Schedule = {}
-        for chain, path, mask, ts in zip(effectors, path_list, mask_list, time_list, strict=True):
-            poses = [path] if path and not isinstance(path[0], (list, tuple)) else list(path)
-            key_times = [float(v) for v in (ts if isinstance(ts, (list, tuple)) else [ts])]
+        for chain, poses, mask, key_times in zip(effectors, path_list, mask_list, time_list, strict=True):
             if len(poses) != len(key_times):
                 raise NaoqiError(f"{chain}: {len(poses)} poses for {len(key_times)} times")
             check_times(chain, key_times)

@@ -175,9 +175,13 @@ POSTURES: dict[str, dict[str, float]] = {
 POSTURE_FAMILY: dict[str, str] = {name: p.family for name, p in PREDEFINED.items()}
 FAMILIES: tuple[str, ...] = ("Standing", "Crouching", "Sitting", "LyingBelly", "LyingBack", "Unknown")
 POSTURE_TOLERANCE_RAD = 0.05  # getPosture names a posture when every joint is this close
+FAMILY_TOLERANCE_RAD = 0.35  # getPostureFamily: the family of the posture every joint is this close to
 REACHED_TOLERANCE_RAD = 0.10  # goToPosture: every sensed joint this close at the end
 TORSO_TOLERANCE_RAD = math.radians(20.0)  # goToPosture: torso inclination this close
-REST_SPEED = 0.3  # fractionMaxSpeed of rest() and of wakeUp's standing up
+REST_SPEED = 0.2  # fractionMaxSpeed of rest() and of wakeUp's standing up
+PHYSICS_POSTURE_SPEED = 0.25
+"""With --physics, postures interpolate at most this fraction of the joints' speed limits
+(``maxSpeedFraction`` is a maximum in NAOqi too): faster, the MuJoCo NAO falls between postures."""
 
 
 def posture_vector(name: str) -> np.ndarray:
@@ -209,6 +213,8 @@ def current_posture(core: Core, tolerance_rad: float = POSTURE_TOLERANCE_RAD) ->
 def go_to_posture(core: Core, name: str, speed_fraction: float) -> bool:
     """Interpolate to posture ``name`` (blocking) and say honestly whether the robot got there."""
     posture = PREDEFINED[name]
+    if core.robot.has_contacts:  # a physical NAO: no faster than it stays on its feet
+        speed_fraction = min(speed_fraction, PHYSICS_POSTURE_SPEED)
     core.go_to(POSTURES[name], speed_fraction)
     if not core.robot.has_imu:
         with core.lock:  # no physics to find the torso's inclination: the posture gives it
@@ -265,7 +271,7 @@ class ALRobotPosture:
     @served("ALRobotPosture")
     def getPostureFamily(self) -> str:
         self.core.log("ALRobotPosture", "getPostureFamily")
-        return POSTURE_FAMILY.get(current_posture(self.core), "Unknown")
+        return POSTURE_FAMILY.get(current_posture(self.core, FAMILY_TOLERANCE_RAD), "Unknown")
 
     @served("ALRobotPosture")
     def getPostureList(self) -> list[str]:

@@ -239,6 +239,13 @@ class VirtualNao:
         self._require_core().reply_delay_s = float(value)
 
     @property
+    def clock_s(self) -> float:
+        """Simulated time since the start [s]."""
+        core = self._require_core()
+        with core.lock:
+            return core.clock_s
+
+    @property
     def error(self) -> BaseException | None:
         """The exception that stopped the simulation thread, if any."""
         return self._error

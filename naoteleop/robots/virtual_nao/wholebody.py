@@ -49,11 +49,9 @@ class WholeBody:
         core.step_hooks.append(self._step)
 
     def _angles(self) -> dict[str, float]:
-        return {
-            n: float(v)
-            for n, v in zip(NAOQI_BODY_NAMES, self.core.command.tolist(), strict=True)
-            if n in nao.JOINTS and not n.endswith("Hand")
-        }
+        """The measured angles (the balance's CoM feedback), hands left out."""
+        sensed = self.core.sensed.tolist()
+        return {n: float(v) for n, v in zip(NAOQI_BODY_NAMES, sensed, strict=True) if not n.endswith("Hand")}
 
     def _step(self, dt: float) -> None:  # under the lock
         if not (self.enabled and self.balance_on and self.balancer is not None):
@@ -114,8 +112,9 @@ class WholeBody:
         done = False
         while not done and not self.core.stopping.is_set() and time.monotonic() < deadline:
             time.sleep(0.01)
-            with self.core.lock:
-                done = self.last_support == wanted
+            with self.core.lock:  # on both legs: once recentred (the balance's "stand" phase)
+                phase = self.balancer.phase if self.balancer is not None else "stand"
+                done = self.last_support == wanted and (wanted != "double" or phase == "stand")
         if not done:
             raise NaoqiError(f"wbGoToBalance: the balance did not bring the robot onto {leg}")
 
