@@ -36,7 +36,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,11 +52,12 @@ ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
-ROBOT_SOLVER = "naoqi"
+ROBOT_SOLVER: Literal["naoqi"] = "naoqi"
 """The solver that leaves the arms' IK to the robot (``ALMotion.setPositions``); naoteleop's own
 matrix IK then serves where the controller still needs one (the ready posture, the legs)."""
 
-SOLVERS: tuple[str, ...] = (*ik.SOLVERS, "wb", ROBOT_SOLVER)
+Solver = Literal["dq", "matrix", "wb", "naoqi"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb", ROBOT_SOLVER)
 """The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
 legs), the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem), and
 ``naoqi``, the robot's own Cartesian control for the arms (with the static balance on the legs)."""
@@ -114,7 +115,7 @@ class ControllerConfig:
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
     """
 
-    solver: str = "dq"
+    solver: Solver = "dq"
     gain: float | None = None
     damping: float | None = None
     preset: str = "seed"
@@ -141,10 +142,12 @@ class ControllerConfig:
                 raise InvalidInputError(f"controller option {name} must be >= 0, got {value}")
 
     @property
-    def ik_solver(self) -> str:
+    def ik_solver(self) -> ik.Method:
         """The per-limb IK method naoteleop runs where it needs one (the ready posture, the legs,
         the balance): ``"matrix"`` for ``naoqi`` (:func:`own_solver`), ``"dq"`` for ``wb``."""
-        return "dq" if self.solver == "wb" else own_solver(self.solver)
+        if self.solver == "wb":
+            return "dq"
+        return "dq" if own_solver(self.solver) == "dq" else "matrix"
 
     @property
     def dt(self) -> float:
@@ -198,6 +201,8 @@ class Controller:
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
+        # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
+        self.ik_method: ik.Method = config.ik_solver
         if config.solver == "wb":
             self.wholebody = wholebody.WholeBody(
                 self.q,
@@ -206,7 +211,7 @@ class Controller:
                 ),
             )
         self.balancer = (
-            balance.Balancer(config.ik_solver, config.dt, gain=None, damping=None)
+            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
             if config.balance and self.wholebody is None
             else None
         )
@@ -344,7 +349,7 @@ class Controller:
                 if self.wholebody is not None:
                     continue
                 desired[idx] = ik.step(
-                    chain, self.q[idx], goal, cfg.solver, gain=self.gain, damping=self.damping,
+                    chain, self.q[idx], goal, self.ik_method, gain=self.gain, damping=self.damping,
                     dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
                 )  # fmt: skip
             requested = frame.support
@@ -362,7 +367,7 @@ class Controller:
                 for chain in LEG_CHAINS:
                     idx = self.slices[chain]
                     desired[idx] = ik.step(
-                        chain, self.q[idx], targets[chain], cfg.ik_solver, gain=self.gain,
+                        chain, self.q[idx], targets[chain], self.ik_method, gain=self.gain,
                         damping=self.damping, dt=cfg.dt, fixed={nao.joint_names(chain)[0]: hip},
                     )  # fmt: skip
         info = TickInfo(mode=mode, targets=targets, support="double")
@@ -454,7 +459,7 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.config.ik_solver).q
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
             self.reach_q[chain] = q[idx].copy()
         return q
 
@@ -598,9 +603,9 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
             rows["tick"].append(tick_us)
             clearance.append(_foot_clearance(state, measured, info.support))
             tracking = info.mode == "track"
+            body = kinematics.body_fk(readings)
             for chain in nao.CHAINS:
-                q_chain = measured[controller.slices[chain]]
-                reached_log[chain].append(kinematics.fk_matrix(chain, q_chain)[:3, 3])
+                reached_log[chain].append(body.effector(chain)[:3, 3].copy())
                 # errors count only while tracking: a held or eased posture has no target
                 targets_log[chain].append(info.targets[chain] if tracking and chain in info.targets else NAN3)
                 if tracking and chain in raw_error and chain in controller.raw_points:
