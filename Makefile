@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # Debian packages that the tests and optional features need (ROS 1, the browser for page tests, ...).
 # `make install` installs the missing ones with apt-get when run as root; as a user, run the
 # `sudo apt-get install ...` line it prints.
-APT_PACKAGES :=
+APT_PACKAGES := openssl
 
 .PHONY: install apt demo test lint bench figures clean
 

@@ -207,6 +207,13 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--user", default=None, help="NAOqi 2.9 user (tcps:// only)")
     p.add_argument("--token", default=None, help="NAOqi 2.9 token or password (tcps:// only)")
     p.add_argument(
+        "--trust-fingerprint",
+        default=None,
+        metavar="SHA256:..",
+        help="trust a tcps:// robot met for the first time if its certificate has this fingerprint "
+        "(then pinned in ~/.config/naoteleop/known_robots, like SSH's known_hosts)",
+    )
+    p.add_argument(
         "--max-speed",
         type=_fraction,
         default=0.3,
@@ -260,6 +267,18 @@ def _check_solver_backend(args: argparse.Namespace) -> None:
         )
 
 
+def _confirm_fingerprint(presented: str) -> bool:
+    """Ask on an interactive terminal whether to trust a robot's certificate (SSH-style)."""
+    if not (sys.stdin.isatty() and sys.stderr.isatty()):
+        return False
+    sys.stderr.write(
+        f"The robot presents a certificate with fingerprint\n  {presented}\nCompare it with the one "
+        "the robot shows. Trust it and remember it? [y/N] "
+    )
+    sys.stderr.flush()
+    return sys.stdin.readline().strip().lower() in ("y", "yes")
+
+
 def _robot(args: argparse.Namespace) -> Any:
     from naoteleop.robots.base import make_robot
 
@@ -270,8 +289,9 @@ def _robot(args: argparse.Namespace) -> Any:
                 "--backend naoqi needs --url tcp://HOST:PORT (NAO's default port is 9559)"
             )
         return make_robot(
-            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed
-        )
+            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed,
+            trust_fingerprint=getattr(args, "trust_fingerprint", None), confirm=_confirm_fingerprint,
+        )  # fmt: skip
     return make_robot(args.backend)
 
 

@@ -44,13 +44,15 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 from naoteleop import nao
 from naoteleop.errors import BackendError, DependencyMissingError, InvalidInputError, UnknownNameError
 from naoteleop.robots.base import Robot, RobotState
+from naoteleop.robots.naoqi_tls import KnownRobots, PinnedRelay, check_credentials_url, trusted_pin
 
 log = logging.getLogger(__name__)
 
@@ -196,6 +198,12 @@ class NaoqiRobot(Robot):
         disable_autonomous_life: set ``ALAutonomousLife`` to ``"disabled"`` before waking up.
         connect_timeout_s: how long to try to connect [s].
         reply_timeout_s: a call or fetch with no reply for this long means the link is lost [s].
+        trust_fingerprint: ``SHA256:..`` of the certificate a ``tcps`` robot must present on first
+            contact (then pinned; see :mod:`naoteleop.robots.naoqi_tls`).
+        known_robots: the pin file (default ``$NAOTELEOP_KNOWN_ROBOTS`` or
+            ``~/.config/naoteleop/known_robots``).
+        confirm: asked (with the fingerprint) whether to trust a robot met for the first time;
+            ``None``: only ``trust_fingerprint`` can.
         posture_timeout_s: how long ``wakeUp``, ``goToPosture`` and ``rest`` may take [s].
 
     Raises:
@@ -219,6 +227,9 @@ class NaoqiRobot(Robot):
         connect_timeout_s: float = 5.0,
         reply_timeout_s: float = 2.0,
         posture_timeout_s: float = 30.0,
+        trust_fingerprint: str | None = None,
+        known_robots: str | Path | None = None,
+        confirm: Callable[[str], bool] | None = None,
     ) -> None:
         if not (0.0 < fraction_max_speed <= 1.0):
             raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
@@ -256,7 +267,22 @@ class NaoqiRobot(Robot):
         self._next_tick: float | None = None
         self._limits = {n: (nao.JOINTS[n].lower, nao.JOINTS[n].upper) for n in NAOQI_BODY_NAMES}
 
-        self._session = self._connect(self.url, user, token, connect_timeout_s)
+        check_credentials_url(self.url, user, token)
+        self._relay: PinnedRelay | None = None
+        connect_url = self.url
+        if self.url.startswith("tcps://"):  # libqi speaks to a local relay through a pinned TLS link
+            parts = urlsplit(self.url)
+            host, port = str(parts.hostname), int(parts.port or DEFAULT_PORT["tcps"])
+            known = KnownRobots(Path(known_robots) if known_robots is not None else None)
+            pin = trusted_pin(host, port, trust_fingerprint, known, confirm)
+            self._relay = PinnedRelay(host, port, pin)
+            connect_url = self._relay.url
+        try:
+            self._session = self._connect(connect_url, user, token, connect_timeout_s)
+        except BaseException:
+            if self._relay is not None:
+                self._relay.close()
+            raise
         try:
             self._motion = self._service("ALMotion", required=True)
             self._memory = self._service("ALMemory", required=True)
@@ -274,11 +300,12 @@ class NaoqiRobot(Robot):
     # --- connection ---------------------------------------------------------------------------
 
     def _connect(self, url: str, user: str | None, token: str | None, timeout_s: float) -> Any:
+        """A qi session connected to ``url`` (the robot, or the local TLS relay to it)."""
         session = self._qi.Session()
         if user is not None or token is not None:
             if not hasattr(session, "setClientAuthenticatorFactory"):
                 raise BackendError(
-                    f"cannot log in to NAOqi at {url}: this qi package has no "
+                    f"cannot log in to NAOqi at {self.url}: this qi package has no "
                     "Session.setClientAuthenticatorFactory (needed for user/token on NAOqi 2.9); "
                     "install a newer qi (pip install -U qi)"
                 )
@@ -288,14 +315,14 @@ class NaoqiRobot(Robot):
             if future.isCancelable():
                 future.cancel()
             session.close()
-            raise BackendError(f"no answer from NAOqi at {url} within {timeout_s:g} s: {CHECKLIST}")
+            raise BackendError(f"no answer from NAOqi at {self.url} within {timeout_s:g} s: {CHECKLIST}")
         if future.hasError():
             error = _first_line(future.error())
             session.close()
             hint = ""
-            if url.startswith("tcps://") and user is None:
+            if self.url.startswith("tcps://") and user is None:
                 hint = " (tcps needs user and token)"
-            raise BackendError(f"cannot connect to NAOqi at {url}: {error}{hint}; {CHECKLIST}")
+            raise BackendError(f"cannot connect to NAOqi at {self.url}: {error}{hint}; {CHECKLIST}")
         return session
 
     def _service(self, name: str, required: bool) -> Any:
@@ -683,6 +710,8 @@ class NaoqiRobot(Robot):
             # drop the libqi objects now and let libqi finish its asynchronous teardown: objects
             # left until interpreter exit can abort it ("terminate called without an active exception")
             self._motion = self._memory = self._posture = self._life = self._session = None
+            if self._relay is not None:
+                self._relay.close()
             gc.collect()
             time.sleep(QI_SETTLE_S)
 
