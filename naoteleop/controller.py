@@ -336,12 +336,17 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            # a slow link (the backend measured replies later than a tick): aim where the target
+            # will be when the command arrives and its effect is read back
+            latency = float(state.extra.get("latency_s", 0.0))
+            lead = min(latency, MAX_LEAD_S) if math.isfinite(latency) and latency > 0.0 else 0.0
             hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                goal = goal + v * lead
                 hand_velocities[chain] = v
                 if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
                     desired[idx] = [measured[n] for n in nao.joint_names(chain)]
@@ -521,6 +526,8 @@ class RunOptions:
 
 NAN3 = np.full(3, np.nan)
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
+MAX_LEAD_S = 0.5
+"""At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
 
 
 def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
@@ -544,6 +551,7 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
     times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
     n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
     controller: Controller | None = None
+    stop_error: BackendError | None = None
     clearance: list[float] = []
     raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
     rows: dict[str, list[Any]] = {
@@ -623,7 +631,9 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         if controller is None:  # failed while waking up: nothing was commanded
             robot.close()
         else:
-            _stop_safely(robot, controller, opts, realtime, state)
+            stop_error = _stop_safely(robot, controller, opts, realtime, state)
+    if stop_error is not None:  # the run went well, the link was lost while stopping: say it
+        raise stop_error
     commanded = np.array(rows["cmd"])
     measured_arr = np.array(rows["meas"])
     log = RunLog(
@@ -746,12 +756,13 @@ def _record_tick(
 
 def _stop_safely(
     robot: Robot, controller: Controller, opts: RunOptions, realtime: bool, state: RobotState
-) -> None:
+) -> BackendError | None:
     """Bring the robot to the safe posture (bounded time), then close the backend.
 
     On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
     straight to StandInit from single support falls); then every joint eases to StandInit. A
-    lost connection ends this quietly: the backend's own close() handles what it can.
+    lost connection ends the easing: the backend's own close() handles what it can, and the
+    error is returned (:func:`run` raises it when nothing else went wrong first).
     """
     dt = controller.config.dt
     try:
@@ -774,7 +785,8 @@ def _stop_safely(
             if realtime:
                 time.sleep(dt)
             robot.advance(dt)
-    except BackendError:
-        pass  # the connection is gone: the backend's own close() handles the robot
+    except BackendError as exc:
+        return exc  # the connection is gone: the backend's own close() handles the robot
     finally:
         robot.close()
+    return None

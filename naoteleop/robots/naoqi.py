@@ -44,6 +44,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,8 @@ AXIS_MASK_VEL = 7  # x, y and z: position only
 EFFECTORS: tuple[str, ...] = ("Head", "LArm", "RArm", "LLeg", "RLeg", "Torso")
 
 DEFAULT_PORT = {"tcp": 9559, "tcps": 9503}
+LATENCY_WINDOW = 20  # sensor fetches whose round trips give the link's latency
+MAX_PLANNED_LATENCY_S = 0.5  # the controller plans at most this far ahead for a slow link
 QI_SETTLE_S = 0.1  # [s] libqi's asynchronous teardown after Session.close
 
 CHECKLIST = (
@@ -251,6 +254,11 @@ class NaoqiRobot(Robot):
         self._qi = _import_qi()
         self._lock = threading.Lock()
         self._lost_reason: str | None = None
+        self._lost_reported = False  # the lost link was already said in an error
+        self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self._tick_s: float | None = None
+        self._last_round_trip: float | None = None
+        self._slow_reported = False
         self._closed = False
         self._awake = False  # True once wake_up() prepared the robot (even if it was awake before)
         self._warned_clip: set[str] = set()
@@ -363,8 +371,17 @@ class NaoqiRobot(Robot):
                 self._lost_reason = str(reason) or "disconnected"
 
     def _lost_error(self, detail: str | None = None) -> BackendError:
+        """The one-line error of a lost link; from now on the link counts as lost (close() then
+        does not wait for a robot that does not answer)."""
         reason = detail or self._lost_reason or "disconnected"
-        return BackendError(f"lost connection to NAOqi at {self.url} ({reason})")
+        with self._lock:
+            if self._lost_reason is None:
+                self._lost_reason = reason
+        self._lost_reported = True
+        return BackendError(
+            f"lost connection to NAOqi at {self.url} ({reason}); the robot keeps its last posture "
+            "(it could not be rested from here)"
+        )
 
     def _check_link(self) -> None:
         if self._closed:
@@ -393,10 +410,21 @@ class NaoqiRobot(Robot):
     # --- state --------------------------------------------------------------------------------
 
     def _launch_state_fetch(self) -> tuple[Any, Any]:
-        return (
+        futures = (
             self._motion.getAngles(list(NAOQI_BODY_NAMES), True, _async=True),
             self._memory.getListData(list(SENSOR_KEYS), _async=True),
         )
+        sent = time.monotonic()
+        done: list[float] = []
+
+        def on_reply(_future: Any) -> None:  # in a libqi thread: the reply's arrival time
+            done.append(time.monotonic())
+            if len(done) == len(futures):
+                self._last_round_trip = max(done) - sent
+
+        for future in futures:
+            future.addCallback(on_reply)
+        return futures
 
     def _harvest(self, futures: tuple[Any, Any]) -> tuple[list[float], list[float]]:
         angles_f, sensors_f = futures
@@ -434,6 +462,9 @@ class NaoqiRobot(Robot):
                 values = self._harvest(self._state_futures)
                 self._angles, self._sensors = values
                 self._state_time = now
+                if self._last_round_trip is not None:
+                    self._measure_latency(self._last_round_trip)
+                    self._last_round_trip = None
                 self._state_futures = None
             elif now - self._state_sent_at > self.reply_timeout_s:
                 raise self._lost_error(f"no sensor reply for {self.reply_timeout_s:g} s")
@@ -445,6 +476,33 @@ class NaoqiRobot(Robot):
             self._state_sent_at = now
         self._flush()
         self._flush_positions()
+
+    def _measure_latency(self, round_trip_s: float) -> None:
+        """Keep the last replies' round trips; a link slower than a tick is reported once."""
+        self._latencies.append(round_trip_s)
+        tick = self._tick_s
+        if self._slow_reported or tick is None or len(self._latencies) < LATENCY_WINDOW // 2:
+            return
+        latency = self.latency_s
+        if latency > tick:
+            self._slow_reported = True
+            log.warning(
+                "slow link to NAOqi at %s: replies take %.0f ms, more than a tick (%.0f ms); the "
+                "controller now plans %.0f ms ahead",
+                self.url, 1e3 * latency, 1e3 * tick, 1e3 * min(latency, MAX_PLANNED_LATENCY_S),
+            )  # fmt: skip
+
+    @property
+    def latency_s(self) -> float:
+        """The median round trip of the last :data:`LATENCY_WINDOW` sensor fetches [s] (0 before any)."""
+        if not self._latencies:
+            return 0.0
+        return float(sorted(self._latencies)[len(self._latencies) // 2])
+
+    @property
+    def slow_link(self) -> bool:
+        """True once the link was found slower than a tick (and reported)."""
+        return self._slow_reported
 
     def read(self) -> RobotState:
         """The latest state fetched in the background (never waits for the network).
@@ -470,6 +528,7 @@ class NaoqiRobot(Robot):
                 "age_s": now - self._state_time,
                 "clipped_count": float(self.clipped_count),
                 "coalesced_count": float(self.coalesced_count),
+                "latency_s": self.latency_s if self._slow_reported else 0.0,
             },
         )
 
@@ -624,6 +683,8 @@ class NaoqiRobot(Robot):
         (restarting the schedule when more than a tick behind)."""
         if not (dt >= 0.0 and math.isfinite(dt)):
             raise InvalidInputError(f"dt must be a finite number of seconds >= 0, got {dt}")
+        if dt > 0.0:
+            self._tick_s = dt
         self._poll()
         now = time.monotonic()
         target = now + dt if self._next_tick is None else self._next_tick + dt
@@ -677,10 +738,33 @@ class NaoqiRobot(Robot):
         self._state_time = time.monotonic()
         self._awake = True
 
+    def flush(self) -> None:
+        """Send what is still pending (coalesced joint and Cartesian targets) and wait until NAOqi
+        acknowledges it; raises :class:`BackendError` if it does not within ``reply_timeout_s``."""
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            self._check_link()
+            in_flight = [f for f in (self._command_future, *self._position_futures) if f is not None]
+            if not in_flight and not self._pending and not self._pending_positions:
+                return
+            if time.monotonic() > deadline:
+                raise self._lost_error(
+                    f"the last command was not acknowledged within {self.reply_timeout_s:g} s"
+                )
+            for f in in_flight:
+                _wait(f, max(deadline - time.monotonic(), 0.0))
+            self._flush()
+            self._flush_positions()
+
     def rest(self) -> None:
-        """Stop commanding and call ``ALMotion.rest()`` (Crouch, then motors off). Blocks until done."""
+        """Send the last command and wait for its acknowledgement (the safe posture the controller
+        eased to), then ``ALMotion.rest()`` (Crouch, then motors off). Blocks until done."""
         self._check_link()
-        self._drain_commands()
+        try:
+            self.flush()
+        except BackendError:
+            self._drain_commands()
+            raise
         self._call(self._motion.rest, "ALMotion.rest", timeout_s=self.posture_timeout_s)
         self._awake = False
 
@@ -691,13 +775,15 @@ class NaoqiRobot(Robot):
         target, as NAOqi does when a client goes away)."""
         if self._closed:
             return
+        said = self._lost_reported  # a lost link already said in an error is not said again
         try:
             if self._lost_reason is None and self._session.isConnected():
                 self.rest()
-            else:
+            elif not said:
                 log.warning("connection to NAOqi at %s is lost: the robot could not be rested", self.url)
         except BackendError as exc:
-            log.warning("could not rest the robot at %s: %s", self.url, exc)
+            if not said:
+                log.warning("could not rest the robot at %s: %s", self.url, exc)
         finally:
             self._closed = True
             self._pending = {}
