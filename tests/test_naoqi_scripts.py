@@ -18,15 +18,10 @@ qi = pytest.importorskip("qi")
 
 from naoteleop import nao  # noqa: E402
 from naoteleop.robots.virtual_nao import VirtualNao  # noqa: E402
+from tests.test_virtual_nao import DOCUMENTED_BODY  # noqa: E402
 
 SCRIPTS = Path(__file__).resolve().parent / "naoqi_scripts"
 MASS_KG = 5.3054  # the NaoH25V50 URDF's total mass (typed here: an independent reference)
-BODY = [
-    "HeadYaw", "HeadPitch", "LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw",
-    "LHand", "LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
-    "RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll", "RShoulderPitch",
-    "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw", "RHand",
-]  # fmt: skip
 SPEEDUP = 3.0  # simulated seconds per wall-clock second
 
 
@@ -120,7 +115,7 @@ def test_posture_script_kinematic(kinematic: VirtualNao) -> None:
         assert angle == pytest.approx(expected.get(joint, 0.0), abs=1e-6), joint
     init = dict(zip(out["names"], results["StandInit"]["angles"], strict=True))
     assert init["LKneePitch"] == pytest.approx(nao.STAND_INIT["LKneePitch"], abs=1e-6)
-    assert out["names"] == BODY and out["unknown"] is False and out["rested"] == "Crouch"
+    assert out["names"] == DOCUMENTED_BODY and out["unknown"] is False and out["rested"] == "Crouch"
     assert "Crouching" in out["families"] and "LyingBelly" in out["families"]
 
 

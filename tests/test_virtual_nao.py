@@ -5,11 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
-import select
-import signal
-import socket
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -236,44 +231,15 @@ def test_physics_without_mujoco_backend_is_a_clear_error() -> None:
         VirtualNao(physics=True).start()
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def test_cli_serves_until_sigterm_then_stops_cleanly(tmp_path: Path) -> None:
+    from tests.virtual_nao_process import read_calls, virtual_nao_process
 
-
-def test_cli_serves_until_sigterm_then_stops_cleanly() -> None:
-    url = f"tcp://127.0.0.1:{free_port()}"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "naoteleop.cli", "virtual-nao", "--listen", url],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-        cwd=ROOT,
-        env=env,
-    )
-    try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 30.0
-        line = ""
-        while url not in line:  # libqi may log to stdout too
-            ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            assert ready, "the virtual NAO did not announce itself"
-            line = proc.stdout.readline()
-            assert line, "the virtual NAO exited"
+    with virtual_nao_process(tmp_path) as (url, log):  # it checks the clean exit on SIGTERM
         session = qi.Session()
         session.connect(url)
         assert len(session.service("ALMotion").getAngles("Body", True)) == 26
         session.close()
-        proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=15)
-        assert proc.returncode == 0
-        assert "stopped" in rest
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    assert [c["method"] for c in read_calls(log)] == ["getAngles"]  # the call log, written on the way out
 
 
 def test_float_values_survive_the_wire_exactly(client) -> None:

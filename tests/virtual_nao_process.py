@@ -48,7 +48,7 @@ def virtual_nao_process(tmp_path: Path, *options: str) -> Iterator[tuple[str, Pa
         yield url, log
         proc.send_signal(signal.SIGTERM)
         rest, _ = proc.communicate(timeout=30)
-        assert proc.returncode == 0, rest
+        assert proc.returncode == 0 and "stopped" in rest, rest
     finally:
         if proc.poll() is None:
             proc.kill()

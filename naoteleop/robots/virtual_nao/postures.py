@@ -31,6 +31,11 @@ _ARMS_DOWN = {
     "LHand": 0.25, "RHand": 0.25,
 }  # fmt: skip
 _HEAD = {"HeadYaw": 0.0, "HeadPitch": 0.0}
+_ARMS_ALONG = {
+    "LShoulderPitch": 1.50, "LShoulderRoll": 0.10, "LElbowYaw": -1.40, "LElbowRoll": -0.10, "LWristYaw": 0.0,
+    "RShoulderPitch": 1.50, "RShoulderRoll": -0.10, "RElbowYaw": 1.40, "RElbowRoll": 0.10, "RWristYaw": 0.0,
+    "LHand": 0.25, "RHand": 0.25,
+}  # fmt: skip
 
 
 def _legs(hip_yaw_pitch: float, hip_roll: float, hip_pitch: float, knee: float, ankle_pitch: float,
@@ -46,6 +51,9 @@ def _legs(hip_yaw_pitch: float, hip_roll: float, hip_pitch: float, knee: float, 
     return out
 
 
+_LYING = {**_HEAD, **_ARMS_ALONG, **_legs(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)}  # on the back or the belly
+
+
 def _elbows_zero() -> dict[str, float]:
     return {"LElbowRoll": nao.JOINTS["LElbowRoll"].upper, "RElbowRoll": nao.JOINTS["RElbowRoll"].lower}
 
@@ -59,7 +67,6 @@ class Posture:
     torso_pitch_rad: float = 0.0
 
 
-# fmt: off
 PREDEFINED: dict[str, Posture] = {
     "Stand": Posture({**_HEAD, **_ARMS_DOWN, **_legs(0.0, 0.0, -0.17, 0.35, -0.18, 0.0)}, "Standing"),
     "StandInit": Posture({**nao.STAND_INIT, "LHand": 0.25, "RHand": 0.25}, "Standing"),
@@ -123,47 +130,16 @@ PREDEFINED: dict[str, Posture] = {
         -0.40,
     ),
     "LyingBelly": Posture(
-        {
-            **_HEAD,
-            "LShoulderPitch": 1.50,
-            "LShoulderRoll": 0.10,
-            "LElbowYaw": -1.40,
-            "LElbowRoll": -0.10,
-            "LWristYaw": 0.0,
-            "LHand": 0.25,
-            "RShoulderPitch": 1.50,
-            "RShoulderRoll": -0.10,
-            "RElbowYaw": 1.40,
-            "RElbowRoll": 0.10,
-            "RWristYaw": 0.0,
-            "RHand": 0.25,
-            **_legs(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-        },
+        _LYING,
         "LyingBelly",
         math.pi / 2,
     ),
     "LyingBack": Posture(
-        {
-            **_HEAD,
-            "LShoulderPitch": 1.50,
-            "LShoulderRoll": 0.10,
-            "LElbowYaw": -1.40,
-            "LElbowRoll": -0.10,
-            "LWristYaw": 0.0,
-            "LHand": 0.25,
-            "RShoulderPitch": 1.50,
-            "RShoulderRoll": -0.10,
-            "RElbowYaw": 1.40,
-            "RElbowRoll": 0.10,
-            "RWristYaw": 0.0,
-            "RHand": 0.25,
-            **_legs(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-        },
+        _LYING,
         "LyingBack",
         -math.pi / 2,
     ),
 }
-# fmt: on
 """NAO's predefined postures (see the module docstring)."""
 
 POSTURES: dict[str, dict[str, float]] = {
