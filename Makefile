@@ -6,11 +6,19 @@ STAMP := $(VENV)/.installed
 # Debian packages that the tests and optional features need (ROS 1, the browser for page tests, ...).
 # `make install` installs the missing ones with apt-get when run as root; as a user, run the
 # `sudo apt-get install ...` line it prints.
-APT_PACKAGES := openssl
+APT_PACKAGES := ros-core python3-rospy python3-tf2-ros python3-rosbag python3-roslaunch \
+  python3-rosnode python3-geometry-msgs python3-sensor-msgs python3-visualization-msgs python3-venv \
+  openssl
+# ROS 1 (Debian's ros_comm) imports only into Debian's own Python: the ROS nodes run from a second
+# venv made from it that sees the system's packages, with the project and its runtime pins.
+SYSTEM_PYTHON ?= /usr/bin/python3
+ROS_VENV := .venv-ros
+ROS_STAMP := $(ROS_VENV)/.installed
+ROS_PINS := numpy scipy dqrobotics mujoco qi rosbags
 
-.PHONY: install apt demo test lint bench figures clean
+.PHONY: install apt demo test lint bench figures render clean
 
-install: apt $(STAMP)
+install: apt $(STAMP) $(ROS_STAMP)
 
 apt:
 	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
@@ -30,6 +38,14 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
+$(ROS_STAMP): pyproject.toml requirements.lock
+	test -x $(ROS_VENV)/bin/python || $(SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
+	grep -E '^($(shell echo $(ROS_PINS) | tr ' ' '|'))==' requirements.lock > $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --pre -r $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	$(ROS_VENV)/bin/python -c "import rospy, tf2_ros, naoteleop.ros.nodes"
+	touch $(ROS_STAMP)
+
 demo: install
 	$(VENV)/bin/naoteleop demo --out out/demo
 
@@ -44,9 +60,20 @@ test: lint
 bench: install
 	$(PY) bench/run.py
 
-# Copy bench/results/*.md (written by the bench scripts' --write) into the READMEs' bench regions.
+# Regenerate every figure of README.md and bench/README.md (15-30 minutes on 2 shared cores): each
+# bench script with --write (bench/results/NAME.{json,md}), the demo's table, the headline figures,
+# then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
+# Add a script here as `name.py` (run with --write); `make render` only copies the tables.
+BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py
 figures: install
+	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done
+	$(PY) bench/demo_table.py --run --write
+	$(PY) bench/overview.py
+	$(PY) bench/render.py
+
+render: install
 	$(PY) bench/render.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(ROS_VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -180,11 +180,10 @@ def test_killed_writer_leaves_readable_bag(tmp_path: Path) -> None:
     assert last >= 220, "writer did not get going"
 
     provisional = _yaml(path / "metadata.yaml")["rosbag2_bagfile_information"]  # written at the flushes
-    with pytest.raises(Exception):  # noqa: B017 - rosbags' reader needs the footer
-        from rosbags.highlevel import AnyReader
+    from rosbags.highlevel import AnyReader, AnyReaderError
 
-        with AnyReader([path]) as reader:
-            list(reader.messages())
+    with pytest.raises(AnyReaderError, match="magic"), AnyReader([path]) as reader:  # it needs the footer
+        list(reader.messages())
 
     rec = read_bag(path)
     assert not rec.complete
@@ -210,8 +209,6 @@ def test_killed_writer_leaves_readable_bag(tmp_path: Path) -> None:
     assert provisional["relative_file_paths"] == ["killed.mcap"]
 
     fixed = repair_bag(path, tmp_path / "repaired")
-    from rosbags.highlevel import AnyReader
-
     with AnyReader([fixed]) as reader:
         assert reader.message_count == len(scan_mcap(path)[0])
     again = read_bag(fixed)
@@ -311,7 +308,6 @@ def test_recorder_rejects_bad_input(tmp_path: Path) -> None:
 
 
 def test_motion_helper(written: tuple[Path, dict]) -> None:
-    pytest.importorskip("naoteleop.skeleton")
     path, run = written
     motion = read_bag(path).motion()
     assert tuple(motion.joint_names) == OPENNI_JOINTS
@@ -321,7 +317,6 @@ def test_motion_helper(written: tuple[Path, dict]) -> None:
 
 
 def test_motion_helper_fills_missing_joints(tmp_path: Path) -> None:
-    pytest.importorskip("naoteleop.skeleton")
     some = OPENNI_JOINTS[:5]
     with BagRecorder(tmp_path / "partial") as rec:
         for i in range(3):
@@ -331,6 +326,22 @@ def test_motion_helper_fills_missing_joints(tmp_path: Path) -> None:
     cols = [motion.joint_names.index(n) for n in some]
     assert motion.valid[:, cols].all() and motion.valid.sum() == 15
     np.testing.assert_array_equal(motion.positions[2, cols], np.full((5, 3), 2.0))
+
+
+def test_each_message_is_one_frame(tmp_path: Path) -> None:
+    """Frames whose joint sets do not overlap stay apart: a naoteleop message is a frame even when
+    no joint repeats (openni_tracker's one-joint messages are grouped, see test_bag_source)."""
+    halves = (OPENNI_JOINTS[:7], OPENNI_JOINTS[7:])
+    with BagRecorder(tmp_path / "halves", start_ns=START_NS) as rec:
+        for i in range(6):
+            names = halves[i % 2]
+            rec.write_skeleton(i * 0.01, names, np.full((len(names), 3), float(i)))
+    sk = read_bag(tmp_path / "halves").skeleton
+    np.testing.assert_allclose(sk.times, np.arange(6) * 0.01, rtol=0, atol=1e-9)
+    for i in range(6):
+        want = np.isin(OPENNI_JOINTS, halves[i % 2])
+        np.testing.assert_array_equal(sk.valid[i], want)
+        assert np.all(sk.positions[i][want] == float(i))
 
 
 def test_reads_foreign_zstd_bag(tmp_path: Path) -> None:

@@ -124,6 +124,15 @@ def _anyreader_tf(p: Path, topic: str | None) -> list[tuple[int, Any]]:
         raise FileFormatError(f"{p}: not a readable ROS bag ({type(exc).__name__}: {exc})") from exc
 
 
+def depth_from_canonical(positions: np.ndarray, camera_distance: float, camera_height: float) -> np.ndarray:
+    """(..., 3) canonical positions (person facing +x, z up, floor at 0) [m] as openni_tracker puts
+    them in ``openni_depth_frame``: the person ``camera_distance`` m in front of the camera and
+    facing it, the camera's origin ``camera_height`` m above the floor."""
+    return np.asarray(positions) * np.array([-1.0, -1.0, 1.0]) + np.array(
+        [camera_distance, 0.0, -camera_height]
+    )
+
+
 def write_tf_bag(
     path: str | Path,
     motion: Motion,
@@ -151,7 +160,7 @@ def write_tf_bag(
     # canonical (person faces +x) -> depth frame (person faces the camera, i.e. -x)
     pos = np.asarray(motion.positions)[:, [motion.index(n) for n in OPENNI_JOINTS]]
     valid = np.asarray(motion.valid)[:, [motion.index(n) for n in OPENNI_JOINTS]]
-    depth = pos * np.array([-1.0, -1.0, 1.0]) + np.array([camera_distance, 0.0, -camera_height])
+    depth = depth_from_canonical(pos, camera_distance, camera_height)
 
     def transform(stamp: int, name: str, xyz: np.ndarray) -> Any:
         sec, nsec = divmod(stamp, 1_000_000_000)
