@@ -169,15 +169,6 @@ def test_missing_almotion_service_is_explained() -> None:
         server.close()
 
 
-def test_user_and_token_go_through_the_authenticator(virtual: VirtualNao) -> None:
-    # the virtual NAO does not check credentials; this proves the qi wheel takes the factory
-    robot = NaoqiRobot(url=virtual.url, user="nao", token="secret")
-    try:
-        assert robot.connected
-    finally:
-        robot.close()
-
-
 def test_lost_connection_is_one_line_and_does_not_hang(virtual: VirtualNao) -> None:
     robot = NaoqiRobot(url=virtual.url, reply_timeout_s=1.0)
     try:

@@ -158,6 +158,63 @@ def test_changed_certificate_is_refused_and_gets_no_token(
         impostor.close()
 
 
+class TlsFrontedNao(RecordingTlsServer):
+    """A virtual NAO behind TLS, as a NAOqi 2.9 robot is: TLS ends here and the session goes on
+    to the virtual NAO's plain port (which accepts any credentials)."""
+
+    def __init__(self, cert: Path, key: Path, backend_port: int) -> None:
+        self.backend_port = backend_port
+        super().__init__(cert, key)
+
+    def _read(self, raw: socket.socket) -> None:
+        try:
+            tls = self.context.wrap_socket(raw, server_side=True)
+        except (OSError, ssl.SSLError):
+            return
+        plain = socket.create_connection(("127.0.0.1", self.backend_port))
+
+        def upstream() -> None:
+            try:
+                while data := tls.recv(65536):
+                    self.received += data
+                    plain.sendall(data)
+            except OSError:
+                pass
+            finally:
+                plain.close()
+
+        threading.Thread(target=upstream, daemon=True).start()
+        try:
+            while data := plain.recv(65536):
+                tls.sendall(data)
+        except OSError:
+            pass
+        finally:
+            tls.close()
+
+
+def test_pinned_session_works_end_to_end(certificates: dict[str, tuple[Path, Path]], tmp_path: Path) -> None:
+    from naoteleop.robots.virtual_nao import VirtualNao
+
+    with VirtualNao() as virtual:
+        robot_tls = TlsFrontedNao(*certificates["robot"], int(virtual.url.rsplit(":", 1)[1]))
+        try:
+            robot = NaoqiRobot(
+                url=f"tcps://127.0.0.1:{robot_tls.port}", user="nao", token=TOKEN,
+                trust_fingerprint=openssl_fingerprint(certificates["robot"][0]),
+                known_robots=tmp_path / "known_robots",
+            )  # fmt: skip
+            try:
+                assert robot.connected and len(robot.read().angles) == 26
+                robot.wake_up()
+            finally:
+                robot.close()
+            assert TOKEN.encode() in robot_tls.received  # the login went inside the pinned TLS link
+            assert [c.method for c in virtual.calls][-1] == "rest"
+        finally:
+            robot_tls.close()
+
+
 def test_no_token_over_plain_tcp() -> None:
     listener = socket.create_server(("127.0.0.1", 0))
     listener.settimeout(0.5)
