@@ -75,9 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--source",
         required=True,
-        metavar="PATH|synthetic:NAME",
-        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder) or synthetic:NAME "
-        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand)",
+        metavar="PATH|synthetic:NAME|camera:N",
+        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder), synthetic:NAME "
+        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand), "
+        "camera:N (a webcam, live) or a video file / image folder (MediaPipe Pose)",
     )
     _add_common_run_options(p_run)
     _add_controller_options(p_run)
@@ -88,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BAG_DIR",
         help="record a ROS 2 bag: a new folder holding BAG_DIR.mcap and metadata.yaml",
     )
+    _add_camera_options(p_run)
 
     p_replay = sub.add_parser(
         "replay",
@@ -159,6 +161,21 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
         help="cap on NAOqi's fractionMaxSpeed, in (0, 1] (default: 0.3)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_camera_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera sources (camera:N, a video file, an image folder)")
+    g.add_argument(
+        "--preview", action="store_true", help="show the images with the landmarks (needs a display)"
+    )
+    g.add_argument(
+        "--min-visibility",
+        type=float,
+        default=None,
+        metavar="V",
+        help="a landmark counts when MediaPipe's visibility is at least V (default: 0.5)",
+    )
+    g.add_argument("--mirror-image", action="store_true", help="the images are mirrored (a selfie view)")
 
 
 def _progress_printer(label: str, enabled: bool) -> Callable[[int, int], None] | None:
@@ -249,12 +266,42 @@ def _print_run(label: str, metrics: Mapping[str, Any], out: Path) -> None:
     print(f"report: {out / 'index.html'}")
 
 
+def _camera_source(args: argparse.Namespace) -> Any:
+    """A camera spec's source: a live :class:`CameraFeed` for ``camera:N`` (and for a video or
+    folder with --realtime), else the recorded clip as a Motion."""
+    from naoteleop.sources import camera
+
+    defaults = camera.CameraOptions()
+    options = camera.CameraOptions(
+        min_visibility=defaults.min_visibility if args.min_visibility is None else args.min_visibility,
+        mirror_image=args.mirror_image,
+    )
+    live = str(args.source).startswith("camera:") or args.realtime
+    if not live:
+        if args.preview:
+            raise InvalidInputError("--preview shows a live run: add --realtime for a video or folder")
+        return camera.load_camera(args.source, options)
+    on_frame = None
+    if args.preview:
+        from naoteleop.sources.camera.preview import Preview
+
+        on_frame = Preview(str(args.source)).show
+    return camera.CameraFeed(args.source, options, on_frame=on_frame)
+
+
 def _run_run(args: argparse.Namespace) -> int:
     from naoteleop import sources
+    from naoteleop.sources.camera.capture import is_camera_spec
 
-    motion = sources.open_source(args.source)
     spec = str(args.source)
-    label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
+    camera_spec = is_camera_spec(spec)
+    if not camera_spec and (args.preview or args.min_visibility is not None or args.mirror_image):
+        raise InvalidInputError("--preview, --min-visibility and --mirror-image are for camera sources")
+    motion = _camera_source(args) if camera_spec else sources.open_source(args.source)
+    if spec.startswith("camera:"):
+        label = spec.replace(":", "")
+    else:
+        label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
     out = args.out if args.out is not None else Path("out") / f"{label}-{args.solver}"
     metrics = teleoperate(motion, args, out, label, record=args.record).metrics
     _print_run(label, metrics, out)

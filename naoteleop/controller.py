@@ -32,11 +32,12 @@ k = 0.01 m, the smallest damping that keeps steps near the stretched-arm singula
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.runlog import RunLog
-from naoteleop.skeleton import Motion
+from naoteleop.skeleton import Motion, SkeletonFrame
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
@@ -428,19 +429,69 @@ MEASURED_LIMIT_TOLERANCE_RAD = 0.02
 """A measured angle counts as a limit violation beyond this (MuJoCo's limits are soft)."""
 
 
-def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
+class FrameFeed(Protocol):
+    """A live skeleton source for :func:`run` (a camera, ...): frames arrive on their own clock,
+    and each tick takes the freshest one (the run keeps to the wall clock).
+
+    Attributes:
+        source: what it reads (``"camera:0"``, a file), for the run's metadata.
+    """
+
+    source: str
+
+    def start(self) -> None:
+        """Open the device and start producing frames (raises a NaoTeleopError if it cannot)."""
+
+    def latest(self) -> tuple[int, SkeletonFrame] | None:
+        """The freshest frame and its sequence number (increasing by one per frame produced), or
+        None before the first one. Frame times [s] count from the feed's start."""
+
+    def finished(self) -> bool:
+        """True once no frame will come any more (end of a video, a closed device)."""
+
+    def stop(self) -> None:
+        """Stop producing frames and release the device (idempotent)."""
+
+    def stats(self) -> dict[str, Any]:
+        """Counts for the run's metadata (images captured, dropped, ...)."""
+
+
+def run(
+    motion: Motion | FrameFeed, robot: Robot, config: ControllerConfig, options: RunOptions | None = None
+) -> RunLog:
     """Teleoperate ``robot`` with ``motion`` and return the per-tick log (metrics not yet set).
 
-    The frames are fed at their timestamps relative to the first one; each tick takes the freshest
-    frame not later than its time. A backend error stops the run safely and is re-raised.
+    The frames of a :class:`Motion` are fed at their timestamps relative to the first one; each tick
+    takes the freshest frame not later than its time. A :class:`FrameFeed` runs on the wall clock
+    until it is finished (plus ``tail_s``) or Ctrl-C (which ends a live run as the end of a clip
+    does: safely, with a log); each tick takes its freshest frame. Frames
+    that no tick took count as ``dropped_frames``. A backend error stops the run safely and is
+    re-raised.
     """
     opts = options or RunOptions()
-    if len(motion) == 0:
-        raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
-    realtime = opts.realtime or not robot.simulated
+    if isinstance(motion, Motion):
+        if len(motion) == 0:
+            raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
+        return _run(motion, None, robot, config, opts)
+    motion.start()
+    try:
+        return _run(None, motion, robot, config, opts)
+    finally:
+        motion.stop()
+
+
+def _run(
+    motion: Motion | None, feed: FrameFeed | None, robot: Robot, config: ControllerConfig, opts: RunOptions
+) -> RunLog:
+    realtime = opts.realtime or not robot.simulated or feed is not None
     dt = config.dt
-    times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
-    n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
+    if motion is not None:
+        times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
+        n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
+    else:
+        times, n_ticks = np.zeros(0), 0
+    seq = -1  # the feed's last frame taken
+    end_tick: int | None = None  # the feed's last tick (finished + tail)
     controller: Controller | None = None
     clearance: list[float] = []
     raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
@@ -457,26 +508,48 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.name != "kinematic")
-        state = _get_ready(robot, controller, motion, opts, realtime, state)
+        state = _get_ready(
+            robot, controller, _first_frames(motion, feed, opts.ready_s), opts, realtime, state
+        )
         wall0 = time.perf_counter()
-        for k in range(n_ticks):
+        for k in itertools.count():
+            if motion is not None and k >= n_ticks:
+                break
             t = k * dt
             t0 = time.perf_counter_ns()
-            # the freshest frame not later than t; older ones are dropped
-            last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
-            new_frame = last >= next_frame
-            if new_frame:
-                stats["dropped_frames"] += last - next_frame
-                target_frame = controller.retargeter.update(motion.frame(last))
-                controller.observe(t, target_frame)
-                next_frame = last + 1
+            fresh: SkeletonFrame | None = None
+            if motion is not None:  # the freshest frame not later than t; older ones are dropped
+                last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
+                if last >= next_frame:
+                    stats["dropped_frames"] += last - next_frame
+                    fresh = motion.frame(last)
+                    next_frame = last + 1
+            elif feed is not None:
+                try:
+                    taken = feed.latest()
+                except KeyboardInterrupt:
+                    break  # Ctrl-C ends a live run like the end of a clip
+                if taken is not None and taken[0] > seq:
+                    stats["dropped_frames"] += taken[0] - seq - 1 if seq >= 0 else 0
+                    seq, fresh = taken
+                if end_tick is None and feed.finished():
+                    end_tick = k + int(opts.tail_s / dt)
+                if end_tick is not None and k >= end_tick:
+                    break
+            if fresh is not None:
+                controller.observe(t, controller.retargeter.update(fresh))
             command, info = controller.tick(t, state)
             tick_us = (time.perf_counter_ns() - t0) / 1e3
             robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
             if realtime:
                 delay = wall0 + t + dt - time.perf_counter()
                 if delay > 0:
-                    time.sleep(delay)
+                    try:
+                        time.sleep(delay)
+                    except KeyboardInterrupt:
+                        if feed is None:
+                            raise
+                        break  # Ctrl-C (mostly lands here) ends a live run like the end of a clip
             robot.advance(dt)
             state = robot.read()
             stats["lost_ticks"] += info.mode != "track"
@@ -505,8 +578,12 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
                         float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
                     )
             if opts.recorder is not None:
-                _record_tick(opts.recorder, t, motion, last if new_frame else None, info, command, measured)
-            if opts.progress is not None and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1):
+                _record_tick(opts.recorder, t, motion, fresh, info, command, measured)
+            if (
+                opts.progress is not None
+                and motion is not None
+                and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1)
+            ):  # a live feed has no end to show progress toward
                 last_progress = time.perf_counter()
                 opts.progress(k + 1, n_ticks)
             if stats["fell"] and robot.simulated:
@@ -533,8 +610,10 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         tick_us=np.array(rows["tick"]),
     )
     gain, damping = config.gains
+    if feed is not None:
+        stats.update(feed.stats())
     log.meta = {
-        "source": motion.source,
+        "source": motion.source if motion is not None else feed.source if feed is not None else "",
         "backend": robot.name,
         "solver": config.solver,
         "gain": gain,
@@ -598,15 +677,38 @@ def violations(log: RunLog, dt: float) -> dict[str, int]:
     return {"limit_violations": limit, "velocity_violations": velocity}
 
 
+def _first_frames(motion: Motion | None, feed: FrameFeed | None, wait_s: float) -> Iterator[SkeletonFrame]:
+    """The frames :func:`_get_ready` may take the start posture from: a motion's first 30; a
+    feed's frames as they come, for at most ``wait_s`` [s] (a person may not be in view yet)."""
+    if motion is not None:
+        yield from (motion.frame(i) for i in range(min(len(motion), 30)))
+        return
+    if feed is None:
+        return
+    seq, deadline = -1, time.perf_counter() + wait_s
+    while time.perf_counter() < deadline and not feed.finished():
+        taken = feed.latest()
+        if taken is not None and taken[0] > seq:
+            seq = taken[0]
+            yield taken[1]
+        else:
+            time.sleep(0.005)
+
+
 def _get_ready(
-    robot: Robot, controller: Controller, motion: Motion, opts: RunOptions, realtime: bool, state: RobotState
+    robot: Robot,
+    controller: Controller,
+    frames: Iterable[SkeletonFrame],
+    opts: RunOptions,
+    realtime: bool,
+    state: RobotState,
 ) -> RobotState:
     """Before the clip: move (easing speed) to the posture of the first valid frame, so that
     tracking does not start with a jump; bounded by ``opts.ready_s``."""
     dt = controller.config.dt
     first = None
-    for i in range(min(len(motion), 30)):
-        candidate = controller.retargeter.update(motion.frame(i))
+    for frame in frames:
+        candidate = controller.retargeter.update(frame)
         if all(candidate.is_chain_valid(c) for c in ARM_CHAINS):
             first = candidate
             break
@@ -629,17 +731,18 @@ def _get_ready(
 def _record_tick(
     recorder: Any,
     t: float,
-    motion: Motion,
-    frame_index: int | None,
+    motion: Motion | None,
+    frame: SkeletonFrame | None,
     info: TickInfo,
     command: FloatArray,
     measured: FloatArray,
 ) -> None:
-    if frame_index is not None:
-        frame_t = float(motion.times[frame_index] - motion.times[0])  # its own time: replays agree
-        recorder.write_skeleton(
-            frame_t, motion.joint_names, motion.positions[frame_index], motion.valid[frame_index]
-        )
+    if frame is not None:  # at its own time (from the clip's start): replays agree
+        frame_t = frame.time - (float(motion.times[0]) if motion is not None else 0.0)
+        names = tuple(frame.valid) or tuple(frame.joints)
+        positions = np.array([frame.joints.get(n, NAN3) for n in names], dtype=float)
+        valid = np.array([frame.is_valid(n) for n in names], dtype=bool)
+        recorder.write_skeleton(frame_t, names, np.where(valid[:, None], positions, 0.0), valid)
     if info.targets:
         recorder.write_targets(t, info.targets)
     recorder.write_support(t, info.support, info.polygon if len(info.polygon) else None)

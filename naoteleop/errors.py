@@ -40,3 +40,8 @@ class BackendError(NaoTeleopError, RuntimeError):
 
 class DependencyMissingError(NaoTeleopError, ImportError):
     """An optional dependency is not installed; the message says which extra to install."""
+
+
+class CameraError(NaoTeleopError, OSError):
+    """A camera that cannot be opened or gives no frames, or a video or image folder that cannot be
+    read; the message names the device or file and what to try."""

@@ -8,7 +8,7 @@ import sys
 
 import naoteleop
 
-OPTIONAL = ("mujoco", "qi", "rosbags", "matplotlib", "scipy")
+OPTIONAL = ("mujoco", "qi", "rosbags", "matplotlib", "scipy", "mediapipe", "cv2", "skimage")
 
 
 def test_core_imports_load_no_optional_dependency() -> None:
@@ -16,6 +16,7 @@ def test_core_imports_load_no_optional_dependency() -> None:
         "import sys\n"
         "import naoteleop, naoteleop.nao, naoteleop.kinematics, naoteleop.ik, naoteleop.retarget\n"
         "import naoteleop.balance, naoteleop.controller, naoteleop.cli, naoteleop.sources\n"
+        "import naoteleop.sources.camera\n"
         "import naoteleop.robots.base, naoteleop.robots.kinematic\n"
         f"loaded = sorted(m for m in {OPTIONAL!r} if m in sys.modules)\n"
         "print(','.join(loaded))\n"
