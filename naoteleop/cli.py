@@ -210,7 +210,7 @@ def _add_camera_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--min-visibility",
-        type=float,
+        type=_fraction,
         default=None,
         metavar="V",
         help="a landmark counts when MediaPipe's visibility is at least V (default: 0.5)",
@@ -450,8 +450,18 @@ COMMANDS = {
 
 
 def _is_bag(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
     text = str(source)
-    return not text.startswith("synthetic:") and (text.endswith((".bag", ".mcap")) or Path(text).is_dir())
+    if text.startswith("synthetic:") or is_camera_spec(text):
+        return False
+    return text.endswith((".bag", ".mcap")) or Path(text).is_dir()
+
+
+def _is_camera(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
+    return is_camera_spec(str(source))
 
 
 def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
@@ -471,6 +481,8 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("report", f"naoteleop {args.command}'s report (plots)"))
     if args.command == "replay" or (args.command == "run" and _is_bag(args.source)):
         needs.append(("bag", "reading a ROS bag"))
+    if args.command == "run" and _is_camera(args.source):
+        needs.append(("camera", "a camera source (MediaPipe Pose)"))
     if getattr(args, "record", None) is not None:
         needs.append(("bag", "--record"))
     return needs

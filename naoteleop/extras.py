@@ -17,6 +17,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "naoqi": ("qi",),
     "bag": ("rosbags",),
     "report": ("matplotlib",),
+    "camera": ("mediapipe", "cv2"),
 }
 """Each extra of ``pyproject.toml`` with the modules whose presence stands for it."""
 

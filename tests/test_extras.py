@@ -47,6 +47,7 @@ def _cli_without(modules: tuple[str, ...], *argv: str, cwd: Path) -> subprocess.
         (("qi",), ["virtual-nao"], "naoqi"),
         (("rosbags",), ["run", "--source", "synthetic:stand", "--record", "bag"], "bag"),
         (("rosbags",), ["replay", "some.mcap"], "bag"),
+        (("mediapipe",), ["run", "--source", "camera:0"], "camera"),
     ],
 )
 def test_missing_extra_is_one_line_before_any_work(

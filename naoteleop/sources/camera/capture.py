@@ -34,6 +34,7 @@ Image = NDArray[np.uint8]
 def cv2_module() -> Any:
     """OpenCV, quiet (its warnings would break the one-line errors)."""
     os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # FFmpeg's own lines ("moov atom not found")
     try:
         import cv2
     except ImportError as exc:

@@ -7,7 +7,10 @@ at run time, which cannot work offline.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +55,27 @@ def _mediapipe() -> Any:
     return mp_pose
 
 
+@contextlib.contextmanager
+def quiet_stderr() -> Iterator[None]:
+    """Send file descriptor 2 to /dev/null for a moment: MediaPipe's C++ side writes its start-up
+    notes (TFLite's delegate, absl's warnings) there on the first image, past Python's sys.stderr.
+    Other threads' error output during that moment is lost too."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real stderr (embedded): nothing to hide
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 class PoseEstimator:
     """One MediaPipe Pose graph (not thread-safe: one thread calls :meth:`process`).
 
@@ -77,6 +101,7 @@ class PoseEstimator:
             if not 0.0 <= value <= 1.0:
                 raise InvalidInputError(f"PoseEstimator: {name} must be in [0, 1], got {value}")
         self.static_image_mode = bool(static_image_mode)
+        self._warm = False  # the first image prints MediaPipe's start-up notes (hidden)
         self._pose = _mediapipe().Pose(
             static_image_mode=self.static_image_mode,
             model_complexity=MODEL_COMPLEXITY,
@@ -91,7 +116,12 @@ class PoseEstimator:
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise InvalidInputError(f"PoseEstimator: expected an (H, W, 3) uint8 RGB image, got "
                                     f"{image.shape} {image.dtype}")  # fmt: skip
-        result = self._pose.process(np.ascontiguousarray(image))
+        if self._warm:
+            result = self._pose.process(np.ascontiguousarray(image))
+        else:
+            with quiet_stderr():
+                result = self._pose.process(np.ascontiguousarray(image))
+            self._warm = True
         if result.pose_world_landmarks is None or result.pose_landmarks is None:
             return None
         world = np.array([(p.x, p.y, p.z) for p in result.pose_world_landmarks.landmark], dtype=float)

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -198,11 +199,13 @@ def load_camera(
     if source.kind == "camera":
         raise InvalidInputError(f"{source.spec} is live: run it with naoteleop run (it uses CameraFeed)")
     static = opts.static_image_mode if opts.static_image_mode is not None else source.kind == "images"
+    images = capture.images(source, opts.folder_fps)
+    first = next(images)  # an unreadable file fails here, before the model loads
     pipeline = CameraPipeline(opts, pose, static_image_mode=static)
     frames: list[SkeletonFrame] = []
     detected = 0
     try:
-        for t, rgb in capture.images(source, opts.folder_fps):
+        for t, rgb in itertools.chain([first], images):
             frames.append(pipeline.frame(t, rgb))
             detected += pipeline.last_result is not None
     finally:
