@@ -42,6 +42,11 @@ class DependencyMissingError(NaoTeleopError, ImportError):
     """An optional dependency is not installed; the message says which extra to install."""
 
 
+class InputLimitError(FileFormatError):
+    """An input file that would take more memory or time than its limit (a decompression bomb, a
+    declared size out of proportion to the file); the message names the file, place and limit."""
+
+
 class CameraError(NaoTeleopError, OSError):
     """A camera that cannot be opened or gives no frames, or a video or image folder that cannot be
     read; the message names the device or file and what to try."""
