@@ -241,10 +241,10 @@ def test_video_runs_through_naoteleop_run_and_replays_exactly(video: Path, tmp_p
                 abs(replayed["imitation_error"][chain][stat] - metrics["imitation_error"][chain][stat]) < 1e-6
             )
 
-    from naoteleop.record import read_bag
+    from naoteleop.record.reader import read_tf_messages
 
-    recording = read_bag(bag)
-    assert "mp_left_wrist" in recording.skeleton.joint_names  # the raw landmarks are in the bag
+    names = {tf.child_frame_id for _, msg in read_tf_messages(bag).messages for tf in msg.transforms}
+    assert {"mp_left_wrist", "mp_nose", "mp_right_elbow", "pelvis"} <= names  # the raw landmarks too
 
 
 def test_live_feed_drops_stale_images_and_runs_safely(video: Path) -> None:
