@@ -18,6 +18,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "bag": ("rosbags",),
     "report": ("matplotlib",),
     "camera": ("mediapipe", "cv2"),
+    "view": ("viser",),
 }
 """Each extra of ``pyproject.toml`` with the modules whose presence stands for it."""
 
