@@ -508,7 +508,9 @@ class TickEvent:
         t: run time [s]; tick_us: the tick's compute time [us].
         controller, info, state: the controller, what the tick decided, the state read after it.
         measured: (J,) measured angles, :data:`JOINT_NAMES` order [rad].
-        motion, frame_index: the clip and the index of the freshest frame not later than ``t``.
+        motion, frame_index: the clip and the index of the freshest frame not later than ``t``;
+            for a live :class:`FrameFeed`, None and the feed's sequence number.
+        skeleton: the freshest skeleton frame taken (a live feed's; None for a clip: see motion).
     """
 
     t: float
@@ -517,8 +519,9 @@ class TickEvent:
     info: TickInfo
     state: RobotState
     measured: FloatArray
-    motion: Motion
+    motion: Motion | None
     frame_index: int
+    skeleton: SkeletonFrame | None = None
 
 
 NAN3 = np.full(3, np.nan)
@@ -587,6 +590,7 @@ def _run(
     else:
         times, n_ticks = np.zeros(0), 0
     seq = -1  # the feed's last frame taken
+    taken_frame: SkeletonFrame | None = None
     end_tick: int | None = None  # the feed's last tick (finished + tail)
     controller: Controller | None = None
     clearance: list[float] = []
@@ -628,6 +632,7 @@ def _run(
                 if taken is not None and taken[0] > seq:
                     stats["dropped_frames"] += taken[0] - seq - 1 if seq >= 0 else 0
                     seq, fresh = taken
+                    taken_frame = fresh
                 if end_tick is None and feed.finished():
                     end_tick = k + int(opts.tail_s / dt)
                 if end_tick is not None and k >= end_tick:
@@ -674,7 +679,8 @@ def _run(
                         float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
                     )
             if opts.on_tick is not None:
-                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, last))
+                index, latest = (last, None) if motion is not None else (seq, taken_frame)
+                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, index, latest))
             if opts.recorder is not None:
                 _record_tick(opts.recorder, t, motion, fresh, info, command, measured)
             if (

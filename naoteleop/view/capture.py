@@ -97,9 +97,19 @@ def _openni_columns(joint_names: tuple[str, ...]) -> np.ndarray:
 def take(event: Any, geoms: SimGeoms | None = None, *, with_geoms: bool = True) -> Snapshot:
     """A :class:`Snapshot` of ``event`` (a :class:`naoteleop.controller.TickEvent`): copies only."""
     c, info, motion = event.controller, event.info, event.motion
-    cols = _openni_columns(tuple(motion.joint_names))
-    skeleton = np.array(motion.positions[event.frame_index][cols], dtype=float)
-    skeleton[~np.asarray(motion.valid[event.frame_index][cols], dtype=bool)] = np.nan
+    if motion is None:  # a live feed (camera): its freshest frame
+        frame = event.skeleton
+        skeleton = np.array(
+            [
+                frame.joints[n] if frame is not None and frame.is_valid(n) else (np.nan,) * 3
+                for n in OPENNI_JOINTS
+            ],
+            dtype=float,
+        )
+    else:
+        cols = _openni_columns(tuple(motion.joint_names))
+        skeleton = np.array(motion.positions[event.frame_index][cols], dtype=float)
+        skeleton[~np.asarray(motion.valid[event.frame_index][cols], dtype=bool)] = np.nan
     return Snapshot(
         t=float(event.t),
         angles=np.array(event.measured, dtype=float),
