@@ -82,11 +82,17 @@ def test_solver_naoqi_sends_the_arms_to_setpositions(tmp_path: Path) -> None:
     for chain, frame, target, fraction, mask in positions:
         assert chain in ("LArm", "RArm") and frame == 0 and mask == 7  # FRAME_TORSO, AXIS_MASK_VEL
         assert len(target) == 6 and target[3:] == [0.0, 0.0, 0.0] and 0.0 < fraction <= 0.3
-    # while tracking, the arms' joints are not also sent by setAngles (that would fight the IK)
+    # while tracking, the arms' joints are not also sent by setAngles (that would fight the IK); the
+    # server handles calls on several threads, so the last setPositions may be logged just after the
+    # first setAngles of the final ease: only that boundary may mix
     first, last = methods.index("setPositions"), len(methods) - 1 - methods[::-1].index("setPositions")
-    for c in calls[first:last]:
-        if c["method"] == "setAngles":
-            assert not {"RShoulderRoll", "RShoulderPitch", "RElbowRoll"} & set(c["args"][0])
+    arm = {"RShoulderRoll", "RShoulderPitch", "RElbowRoll"}
+    arm_angles = [
+        i for i in range(first, last) if methods[i] == "setAngles" and arm & set(calls[i]["args"][0])
+    ]
+    assert len(arm_angles) <= 2 and all(
+        calls[last]["time_ns"] - calls[i]["time_ns"] < 0.1e9 for i in arm_angles
+    )
     # the right hand's target rose (the synthetic raise: sideways, up to shoulder height) ...
     right_z = [t[2] for chain, _, t, _, _ in positions if chain == "RArm"]
     right_y = [t[1] for chain, _, t, _, _ in positions if chain == "RArm"]
