@@ -15,6 +15,9 @@
    one-leg clips, ``controller.run`` with matrix, dq and wb: fell, arm imitation error (against
    the raw retargeted targets), lowest CoM margin, time on one foot, median tick.
 
+4. ``--corpus``: every clip of ``data/corpus`` in MuJoCo with dq and wb (two processes): fell,
+   arm imitation error, lowest CoM margin, time on one foot, safety-layer interventions.
+
 ``--write`` leaves ``bench/results/wb_bench.{json,md}``.
 """
 
@@ -187,43 +190,48 @@ def qp_bench(count: int) -> dict[str, Any]:
     return out
 
 
-def solver_runs() -> list[dict[str, Any]]:
+def one_run(name: str, solver: str) -> dict[str, Any]:
+    """``controller.run`` of motion ``name`` (a synthetic motion or a corpus clip) on the MuJoCo NAO."""
     from naoteleop.robots.mujoco_sim import MujocoRobot
 
-    motions = {name: sources.synthetic(name) for name in SEED_MOTIONS}
-    for clip in CORPUS_CLIPS:
-        path = REPO / "data" / "corpus" / f"{clip}.bvh"
-        if path.is_file():
-            motions[clip] = sources.load(path)
-        else:
-            note(f"{path} not found: left out")
-    rows = []
-    for name, motion in motions.items():
-        for solver in ("matrix", "dq", "wb"):
-            note(f"{name} {solver} (MuJoCo)")
-            log = controller.run(motion, MujocoRobot(), controller.ControllerConfig(solver=solver))
-            meta = log.meta
-            errors = meta.get("imitation_error", {})
-            rms = [e["rms_error_m"] for e in errors.values()]
-            worst = [e["max_error_m"] for e in errors.values()]
-            margins = np.asarray(log.com_margin_m, dtype=float)
-            margins = margins[np.isfinite(margins)]
-            single = sum(s != "double" for s in log.support) * float(meta["dt"])
-            rows.append(
-                {
-                    "motion": name,
-                    "solver": solver,
-                    "fell": bool(meta["fell"]),
-                    "arm_rms_mm": 1e3 * float(np.sqrt(np.mean(np.square(rms)))) if rms else float("nan"),
-                    "arm_max_mm": 1e3 * max(worst) if worst else float("nan"),
-                    "com_margin_min_mm": 1e3 * float(margins.min()) if len(margins) else float("nan"),
-                    "one_foot_s": single,
-                    "tick_median_us": med(log.tick_us),
-                    "limit_violations": int(meta["limit_violations"]),
-                    "velocity_violations": int(meta["velocity_violations"]),
-                }
-            )
-    return rows
+    path = REPO / "data" / "corpus" / f"{name}.bvh"
+    motion = sources.load(path) if path.is_file() else sources.synthetic(name)
+    note(f"{name} {solver} (MuJoCo)")
+    log = controller.run(motion, MujocoRobot(), controller.ControllerConfig(solver=solver))
+    meta = log.meta
+    errors = meta.get("imitation_error", {})
+    rms = [e["rms_error_m"] for e in errors.values()]
+    worst = [e["max_error_m"] for e in errors.values()]
+    margins = np.asarray(log.com_margin_m, dtype=float)
+    margins = margins[np.isfinite(margins)]
+    return {
+        "motion": name,
+        "solver": solver,
+        "fell": bool(meta["fell"]),
+        "arm_rms_mm": 1e3 * float(np.sqrt(np.mean(np.square(rms)))) if rms else float("nan"),
+        "arm_max_mm": 1e3 * max(worst) if worst else float("nan"),
+        "com_margin_min_mm": 1e3 * float(margins.min()) if len(margins) else float("nan"),
+        "one_foot_s": sum(s != "double" for s in log.support) * float(meta["dt"]),
+        "tick_median_us": med(log.tick_us),
+        "limit_violations": int(meta["limit_violations"]),
+        "velocity_violations": int(meta["velocity_violations"]),
+        "interventions": int(meta.get("safety_interventions", 0)),
+    }
+
+
+def solver_runs() -> list[dict[str, Any]]:
+    names = [*SEED_MOTIONS, *(c for c in CORPUS_CLIPS if (REPO / "data" / "corpus" / f"{c}.bvh").is_file())]
+    return [one_run(name, solver) for name in names for solver in ("matrix", "dq", "wb")]
+
+
+def corpus_runs(jobs: int = 2) -> list[dict[str, Any]]:
+    from concurrent.futures import ProcessPoolExecutor
+
+    index = json.loads((REPO / "data" / "corpus" / "corpus.json").read_text())["clips"]
+    pairs = [(clip["name"], solver) for clip in index for solver in ("dq", "wb")]
+    with ProcessPoolExecutor(max(1, min(jobs, 2))) as pool:
+        futures = [pool.submit(one_run, name, solver) for name, solver in pairs]
+        return [f.result() for f in futures]
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -262,6 +270,31 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{r['arm_rms_mm']:.1f} / {r['arm_max_mm']:.1f} | {r['com_margin_min_mm']:.1f} | "
                 f"{r['one_foot_s']:.1f} | {r['tick_median_us']:.0f} |"
             )
+    corpus = result.get("corpus")
+    if corpus:
+        by = {(r["motion"], r["solver"]): r for r in corpus}
+        names = sorted({r["motion"] for r in corpus})
+        falls = {s: sum(by[(n, s)]["fell"] for n in names if (n, s) in by) for s in ("dq", "wb")}
+        lines += [
+            "",
+            f"Every corpus clip ({len(names)}) on the MuJoCo NAO: dq fell in {falls['dq']}, "
+            f"wb in {falls['wb']}.",
+            "",
+            "| clip | dq: fell, arm RMS [mm], one foot [s], CoM margin min [mm] "
+            "| wb: fell, arm RMS [mm], one foot [s], CoM margin min [mm] |",
+            "| --- | --- | --- |",
+        ]
+        for n in names:
+            cells = []
+            for s in ("dq", "wb"):
+                r = by.get((n, s))
+                cells.append(
+                    "-"
+                    if r is None
+                    else f"{'**fell**' if r['fell'] else 'no'}, {r['arm_rms_mm']:.1f}, "
+                    f"{r['one_foot_s']:.1f}, {r['com_margin_min_mm']:.1f}"
+                )
+            lines.append(f"| {n} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 
@@ -271,6 +304,9 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=3000, help="kinematics calls per block (default 3000)")
     parser.add_argument("--qps", type=int, default=500, help="QPs recorded and solved (default 500)")
     parser.add_argument("--no-runs", action="store_true", help="skip the MuJoCo runs of the three solvers")
+    parser.add_argument(
+        "--corpus", action="store_true", help="also every corpus clip with dq and wb (MuJoCo)"
+    )
     args = parser.parse_args()
     result: dict[str, Any] = {
         "machine": {
@@ -286,6 +322,8 @@ def main() -> None:
     result["qp"] = qp_bench(args.qps)
     if not args.no_runs:
         result["runs"] = solver_runs()
+    if args.corpus:
+        result["corpus"] = corpus_runs()
     text = markdown(result)
     print(text)
     if args.write:
