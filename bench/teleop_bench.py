@@ -712,21 +712,15 @@ def markdown(result: Mapping[str, Any]) -> str:
     ]
     b = result.get("breakdown", {})
     if b:
+        parts = ("retarget", "reachable", "arm_ik_step", "balance", "wb_step")
+
+        def per_call(s: str) -> str:
+            calls = b[s]["per_call"]
+            return " / ".join(f"{calls[k]['median_us']:.0f}" if k in calls else "-" for k in parts)
+
         rows.append(
-            "| 01_01 tick mean: retarget / reachable / IK or wb step / balance / rest [us] | "
-            + " | ".join(
-                " / ".join(
-                    f"{b[s]['per_tick_mean_us'].get(k, 0.0):.0f}"
-                    for k in (
-                        "retarget",
-                        "reachable",
-                        "wb_step" if s == "wb" else "arm_ik_step",
-                        "balance",
-                        "rest",
-                    )
-                )
-                for s in solvers
-            )
+            "| 01_01, median per call [us]: retarget / reachable / arm IK step / balance / wb step | "
+            + " | ".join(per_call(s) for s in solvers)
             + " |"
         )
     text = [f"Measured {m['date']}, {m['cpus']} shared cores, load {m['load_average']} -> "
