@@ -45,3 +45,8 @@ class DependencyMissingError(NaoTeleopError, ImportError):
 class InputLimitError(FileFormatError):
     """An input file that would take more memory or time than its limit (a decompression bomb, a
     declared size out of proportion to the file); the message names the file, place and limit."""
+
+
+class CameraError(NaoTeleopError, OSError):
+    """A camera that cannot be opened or gives no frames, or a video or image folder that cannot be
+    read; the message names the device or file and what to try."""

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import naoteleop
 
-OPTIONAL = ("mujoco", "qi", "rosbags", "matplotlib", "scipy")
+OPTIONAL = ("mujoco", "qi", "rosbags", "matplotlib", "scipy", "mediapipe", "cv2", "skimage")
 
 
 def test_core_imports_load_no_optional_dependency() -> None:
@@ -21,6 +21,7 @@ def test_core_imports_load_no_optional_dependency() -> None:
         "import sys\n"
         "import naoteleop, naoteleop.nao, naoteleop.kinematics, naoteleop.ik, naoteleop.retarget\n"
         "import naoteleop.balance, naoteleop.controller, naoteleop.cli, naoteleop.sources\n"
+        "import naoteleop.sources.camera\n"
         "import naoteleop.robots.base, naoteleop.robots.kinematic\n"
         f"loaded = sorted(m for m in {OPTIONAL!r} if m in sys.modules)\n"
         "print(','.join(loaded))\n"
