@@ -41,11 +41,20 @@ def photo(name: str) -> Any:
 
 
 def jittered_frames(
-    rgb: Any, n: int, *, shift_px: float = 12.0, scale: float = 0.04, angle_deg: float = 3.0, pad: int = 96
+    rgb: Any,
+    n: int,
+    *,
+    shift_px: float = 12.0,
+    scale: float = 0.04,
+    angle_deg: float = 3.0,
+    pad: int = 96,
+    shaky: bool = False,
 ) -> list[Any]:
     """``n`` frames of ``rgb`` on a grey canvas ``pad`` pixels larger on each side, each shifted
     (up to ``shift_px``), scaled (up to ``1 +- scale``) and rotated (up to ``angle_deg``) about
-    the image centre along smooth, incommensurate sine paths."""
+    the image centre along smooth, incommensurate sine paths; ``shaky``: independently from frame
+    to frame instead (uniform, seeded), a stand-in for a webcam's frame-to-frame noise."""
+    rng = np.random.default_rng(11)
     cv2 = cv2_module()
     h, w = rgb.shape[:2]
     canvas = np.full((h + 2 * pad, w + 2 * pad, 3), 128, dtype=np.uint8)
@@ -54,11 +63,12 @@ def jittered_frames(
     frames = []
     for i in range(n):
         s = i / max(n - 1, 1) * 2.0 * math.pi
-        M = cv2.getRotationMatrix2D(
-            centre, angle_deg * math.sin(1.3 * s), 1.0 + scale * math.sin(0.7 * s + 1.0)
-        )
-        M[0, 2] += shift_px * math.sin(s)
-        M[1, 2] += shift_px * math.sin(2.1 * s + 0.5)
+        u = rng.uniform(-1.0, 1.0, 4) if shaky else (
+            math.sin(1.3 * s), math.sin(0.7 * s + 1.0), math.sin(s), math.sin(2.1 * s + 0.5)
+        )  # fmt: skip
+        M = cv2.getRotationMatrix2D(centre, angle_deg * u[0], 1.0 + scale * u[1])
+        M[0, 2] += shift_px * u[2]
+        M[1, 2] += shift_px * u[3]
         frames.append(
             cv2.warpAffine(canvas, M, (canvas.shape[1], canvas.shape[0]), borderValue=(128, 128, 128))
         )
@@ -72,6 +82,7 @@ def write_video(path: Path | str, frames: list[Any], fps: float = 25.0) -> Path:
     if not frames:
         raise InvalidInputError("write_video: no frames")
     h, w = frames[0].shape[:2]
+    out.parent.mkdir(parents=True, exist_ok=True)
     writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
     if not writer.isOpened():
         raise CameraError(f"{out}: OpenCV cannot write an mp4v video here; try a .avi name")
@@ -83,10 +94,13 @@ def write_video(path: Path | str, frames: list[Any], fps: float = 25.0) -> Path:
     return out
 
 
-def make_video(path: Path | str, photo_name: str = "camera", seconds: float = 4.0, fps: float = 25.0) -> Path:
-    """The test video: :func:`jittered_frames` of :func:`photo` written to ``path``."""
+def make_video(
+    path: Path | str, photo_name: str = "camera", seconds: float = 4.0, fps: float = 25.0, **jitter: Any
+) -> Path:
+    """The test video: :func:`jittered_frames` of :func:`photo` (``jitter`` its options) written
+    to ``path``."""
     n = max(2, round(seconds * fps))
-    return write_video(path, jittered_frames(photo(photo_name), n), fps)
+    return write_video(path, jittered_frames(photo(photo_name), n, **jitter), fps)
 
 
 def main(argv: list[str] | None = None) -> int:

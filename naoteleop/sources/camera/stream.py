@@ -39,14 +39,16 @@ FILTERED_JOINTS: tuple[str, ...] = (*OPENNI_JOINTS, "pelvis")
 """The joints the camera filter smooths (the raw ``mp_*`` landmarks are kept as measured)."""
 
 DEFAULT_CAMERA_FILTER: dict[str, float] = {
-    "depth_min_cutoff": 0.6,
-    "depth_beta": 2.0,
-    "plane_min_cutoff": 1.5,
+    "depth_min_cutoff": 4.0,
+    "depth_beta": 32.0,
+    "plane_min_cutoff": 10.0,
     "plane_beta": 4.0,
     "d_cutoff": 1.0,
 }
 """One-Euro parameters of the camera filter (cutoffs [Hz], beta [Hz per m/s]); the depth axis (x,
-toward the camera) is the noisy one. Tuned by ``bench/camera_filter.py`` on video (see the README)."""
+toward the camera) is the noisier one. Tuned by ``bench/camera_filter.py`` on video with a known arm
+motion added: light filtering wins, because MediaPipe's own smoothing (tracking mode) already
+removes most frame-to-frame jitter and more filtering costs lag (see the README's figures)."""
 
 
 class CameraFilter:
