@@ -168,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
     p_export.add_argument(
+        "--lead-in",
+        type=_non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="hold the first frame S seconds first (the robot takes the first posture; default 0)",
+    )
+    p_export.add_argument(
         "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
     )
     p_export.add_argument(
@@ -428,7 +435,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
     out = Path(args.bag_out)
     if out.exists():
         raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
-    motion = sources.open_source(args.source)
+    from naoteleop.ros.tools import with_lead_in
+
+    motion = with_lead_in(sources.open_source(args.source), args.lead_in)
     out.parent.mkdir(parents=True, exist_ok=True)
     distance, height = args.camera_distance, args.camera_height
     write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)

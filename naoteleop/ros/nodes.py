@@ -377,6 +377,8 @@ def _controller(argv: Sequence[str] | None) -> None:
         rospy.Subscriber(topic, PointStamped, on_point, callback_args=chain, queue_size=1, tcp_nodelay=True)
     driver.start()
     rospy.loginfo("nao_controller: %s backend, %s solver, %.0f Hz", robot.name, config.solver, config.rate_hz)
+    counts: dict[str, int] = {}
+    summary: dict[str, Any] = {"fell": False, "max_tilt_deg": 0.0}
     viz_period = 1.0 / float(opts["viz_rate"]) if float(opts["viz_rate"]) > 0 else math.inf
     last_viz = -math.inf
     try:
@@ -394,6 +396,10 @@ def _controller(argv: Sequence[str] | None) -> None:
                 break
             clock.ticked(now)
             step = driver.step(now, taken, on_command)
+            counts[step.mode] = counts.get(step.mode, 0) + 1
+            summary["fell"] = summary["fell"] or step.state.fell
+            tilt = math.degrees(math.hypot(step.state.torso_angle_x, step.state.torso_angle_y))
+            summary["max_tilt_deg"] = max(summary["max_tilt_deg"], tilt)
             stamp = rospy.Time.now()
             readings = driver.measured_angles()
             send(state_pub, joint_state(stamp, [readings[n] for n in JOINT_NAMES]))
@@ -403,7 +409,13 @@ def _controller(argv: Sequence[str] | None) -> None:
     finally:
         print("nao_controller: stopping: landing, easing to StandInit, resting", file=sys.stderr, flush=True)
         driver.stop(stop_ease_s=float(opts["stop_time"]))
-        print("nao_controller: stopped", file=sys.stderr, flush=True)
+        ticks = ", ".join(f"{mode} {n}" for mode, n in counts.items())
+        print(
+            f"nao_controller: stopped; {robot.name} robot; ticks: {ticks or 'none'}; "
+            f"fell: {'yes' if summary['fell'] else 'no'}; max torso tilt {summary['max_tilt_deg']:.1f} deg",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def _marker(marker_type: Any, stamp: Any, frame_id: str, ident: int, kind: int, rgb: Sequence[float]) -> Any:

@@ -90,23 +90,26 @@ def record(topics: Sequence[str], out: Path, duration_s: float) -> None:
     fh.close()
 
 
-def load_with_lead_in(spec: str, lead_in_s: float = 0.0) -> Motion:
-    """The motion of ``spec`` with its first frame held ``lead_in_s`` [s] before it (a person
-    standing still in front of the camera first), at the clip's frame rate."""
-    from naoteleop import sources
-
-    motion = sources.open_source(spec)
+def with_lead_in(motion: Motion, lead_in_s: float) -> Motion:
+    """``motion`` with its first frame held ``lead_in_s`` [s] before it (a person standing still
+    in front of the camera first), at the clip's frame rate."""
     if lead_in_s <= 0:
         return motion
     times = np.asarray(motion.times) - float(motion.times[0])
     period = float(np.median(np.diff(times))) if len(times) > 1 else 1.0 / 30.0
     n = round(lead_in_s / period)
-    lead = np.arange(n) * period
     return motion.replace(
-        times=np.concatenate([lead, times + n * period]),
+        times=np.concatenate([np.arange(n) * period, times + n * period]),
         positions=np.concatenate([np.repeat(motion.positions[:1], n, axis=0), motion.positions]),
         valid=np.concatenate([np.repeat(motion.valid[:1], n, axis=0), motion.valid]),
     )
+
+
+def load_with_lead_in(spec: str, lead_in_s: float = 0.0) -> Motion:
+    """:func:`with_lead_in` of the motion of ``spec`` (a file or ``synthetic:NAME``)."""
+    from naoteleop import sources
+
+    return with_lead_in(sources.open_source(spec), lead_in_s)
 
 
 def publish(

@@ -19,5 +19,5 @@
     <arg name="user" value="$(arg user)"/>
   </include>
   <node pkg="naoteleop_ros" type="play_then_wait" name="player" required="true" output="screen"
-        args="$(arg tail) --delay=$(arg delay) --wait-for-subscribers --rate=$(arg speed) $(arg bag)"/>
+        args="$(arg tail) --quiet --delay=$(arg delay) --wait-for-subscribers --rate=$(arg speed) $(arg bag)"/>
 </launch>
