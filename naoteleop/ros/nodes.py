@@ -398,8 +398,9 @@ def _controller(argv: Sequence[str] | None) -> None:
             step = driver.step(now, taken, on_command)
             counts[step.mode] = counts.get(step.mode, 0) + 1
             summary["fell"] = summary["fell"] or step.state.fell
-            tilt = math.degrees(math.hypot(step.state.torso_angle_x, step.state.torso_angle_y))
-            summary["max_tilt_deg"] = max(summary["max_tilt_deg"], tilt)
+            ax, ay = step.state.torso_angle_x, step.state.torso_angle_y
+            if ax is not None and ay is not None and math.isfinite(ax) and math.isfinite(ay):
+                summary["max_tilt_deg"] = max(summary["max_tilt_deg"], math.degrees(math.hypot(ax, ay)))
             stamp = rospy.Time.now()
             readings = driver.measured_angles()
             send(state_pub, joint_state(stamp, [readings[n] for n in JOINT_NAMES]))
