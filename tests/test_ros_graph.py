@@ -146,7 +146,7 @@ def test_rosbag_play_drives_the_graph_and_rosnode_kill_rests_the_virtual_nao(
     graph: RosGraph, virtual: Any, tmp_path: Path
 ) -> None:
     bag = tmp_path / "right-arm-raise.bag"
-    assert cli.main(["export-tf", "synthetic:right-arm-raise", str(bag)]) == 0
+    assert cli.main(["export-tf", "synthetic:right-arm-raise", str(bag), "--lead-in", str(LEAD_IN_S)]) == 0
     rec = _start_graph(graph, "_backend:=naoqi", f"_url:={virtual.url}", record=("/tf", "/joint_states"))
     player = graph.start("rosbag", ["rosbag", "play", "--wait-for-subscribers", str(bag)])
 
@@ -160,7 +160,7 @@ def test_rosbag_play_drives_the_graph_and_rosnode_kill_rests_the_virtual_nao(
     wait_until(
         "the arm raised on the virtual NAO",
         lambda: (r := right_roll_sent()) and min(r) < nao.STAND_INIT["RShoulderRoll"] - 0.5,
-        timeout_s=30,
+        timeout_s=45,
     )
     # the bag's skeleton went through the graph: the recorder saw its tf and the robot's
     children = {c for r in _topic(read_records(rec), "/tf") for _, c in r["transforms"]}

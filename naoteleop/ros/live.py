@@ -25,7 +25,6 @@ first, as the bag reader does, changes nothing but rounding.
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -39,17 +38,16 @@ from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.skeleton import OPENNI_JOINTS, SkeletonFrame
+from naoteleop.sources.openni_tf import _CHILD, OPENNI_PARENT
 
-FIXED_FRAME = "openni_depth_frame"
+FIXED_FRAME = OPENNI_PARENT
 """openni_tracker's parent frame of the skeleton (the default fixed frame)."""
-
-_CHILD = re.compile(r"^/?(?P<joint>" + "|".join(OPENNI_JOINTS) + r")(?:_(?P<user>\d+))?$")
 
 
 def parse_openni_child(child_frame_id: str) -> tuple[str, str] | None:
     """(joint, user) of an openni_tracker frame name (``"head_1"`` -> ``("head", "1")``; no suffix
     -> user ``""``), or None for a frame that is not a skeleton joint."""
-    m = _CHILD.match(child_frame_id)
+    m = _CHILD.match(child_frame_id)  # the bag reader's pattern: one definition of the names
     if m is None:
         return None
     return m.group("joint"), m.group("user") or ""
