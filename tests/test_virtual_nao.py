@@ -3,7 +3,6 @@ would drive a real robot. References: NAOqi's documented body names and the NaoH
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import select
@@ -212,10 +211,6 @@ def test_port_in_use_is_a_clear_error(virtual) -> None:
         VirtualNao(listen=virtual.url).start()
 
 
-HAS_MUJOCO = importlib.util.find_spec("naoteleop.robots.mujoco_sim") is not None
-
-
-@pytest.mark.skipif(not HAS_MUJOCO, reason="naoteleop.robots.mujoco_sim is not there yet")
 def test_physics_backend_follows_set_angles() -> None:
     with VirtualNao(physics=True) as v:
         session = qi.Session()
@@ -230,10 +225,25 @@ def test_physics_backend_follows_set_angles() -> None:
             session.close()
 
 
-@pytest.mark.skipif(HAS_MUJOCO, reason="the MuJoCo NAO exists")
-def test_physics_without_mujoco_backend_is_a_clear_error() -> None:
-    with pytest.raises(BackendError, match="MuJoCo"):
-        VirtualNao(physics=True).start()
+def test_physics_without_mujoco_is_a_clear_error() -> None:
+    """Where MuJoCo is not installed (here: made unimportable in a child process), --physics fails
+    with one error naming MuJoCo, not a traceback from inside the server."""
+    code = (
+        "import sys\n"
+        "sys.modules['mujoco'] = None\n"
+        "from naoteleop.errors import NaoTeleopError\n"
+        "from naoteleop.robots.virtual_nao import VirtualNao\n"
+        "try:\n"
+        "    VirtualNao(listen='tcp://127.0.0.1:0', physics=True).start()\n"
+        "except NaoTeleopError as exc:\n"
+        "    print(type(exc).__name__, exc)\n"
+        "    sys.exit(3)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert "MuJoCo" in result.stdout or "mujoco" in result.stdout, result.stdout
 
 
 def free_port() -> int:
