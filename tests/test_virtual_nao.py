@@ -4,6 +4,7 @@ would drive a real robot. References: NAOqi's documented body names and the NaoH
 from __future__ import annotations
 
 import math
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
