@@ -258,3 +258,21 @@ def test_float_values_survive_the_wire_exactly(client) -> None:
     value = math.pi / 7
     memory.insertData("naoteleop/float", value)
     assert memory.getData("naoteleop/float") == value
+
+
+def test_deprecated_single_effector_cartesian_calls(client) -> None:
+    """NAOqi 1.x's setPosition / positionInterpolation / changePosition still drive an arm."""
+    motion = client.service("ALMotion")
+    motion.wakeUp()
+    start = motion.getPosition("LArm", 0, True)  # FRAME_TORSO
+    up = list(start)
+    up[2] += 0.03
+    motion.setPosition("LArm", 0, up, 0.5, 7)
+    assert wait_until(lambda: math.dist(motion.getPosition("LArm", 0, True)[:3], up[:3]) < 0.002)
+    motion.positionInterpolation("LArm", 0, [[0.0, 0.0, -0.03, 0.0, 0.0, 0.0]], 7, [1.0], False)  # relative
+    assert math.dist(motion.getPosition("LArm", 0, True)[:3], start[:3]) < 0.002
+    motion.changePosition("LArm", 0, [0.02, 0.0, 0.0, 0.0, 0.0, 0.0], 0.5, 7)
+    ahead = [start[0] + 0.02, start[1], start[2]]
+    assert wait_until(lambda: math.dist(motion.getPosition("LArm", 0, True)[:3], ahead) < 0.002)
+    with pytest.raises(RuntimeError, match="effector 'Nose'"):
+        motion.setPosition("Nose", 0, up, 0.5, 7)

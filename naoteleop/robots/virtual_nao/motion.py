@@ -350,6 +350,69 @@ class ALMotion:
                     raise NaoqiError(f"{joint} has stiffness 0: call wakeUp first")
         self.core.run_schedule(schedule)
 
+    # the deprecated single-effector forms (NAOqi 1.x scripts still use them)
+
+    @served(S)
+    def setPosition(
+        self, effectorName: Any, space: Any, position: Any, fractionMaxSpeed: Any, axisMask: Any
+    ) -> None:
+        """Deprecated form of setPositions for one effector."""
+        self.core.log(S, "setPosition", effectorName, space, position, fractionMaxSpeed, axisMask)
+        self._set_cartesian(
+            effectorName, space, position, fractionMaxSpeed, axisMask, cartesian.transform_from_6d
+        )
+
+    @served(S)
+    def setTransform(
+        self, effectorName: Any, space: Any, transform: Any, fractionMaxSpeed: Any, axisMask: Any
+    ) -> None:
+        """Deprecated form of setTransforms for one effector."""
+        self.core.log(S, "setTransform", effectorName, space, transform, fractionMaxSpeed, axisMask)
+        self._set_cartesian(
+            effectorName, space, transform, fractionMaxSpeed, axisMask, cartesian.transform_from_list
+        )
+
+    @served(S)
+    def changePosition(
+        self, effectorName: Any, space: Any, positionChange: Any, fractionMaxSpeed: Any, axisMask: Any
+    ) -> None:
+        """Non-blocking: the effector's current 6D position in ``space`` plus ``positionChange``."""
+        self.core.log(S, "changePosition", effectorName, space, positionChange, fractionMaxSpeed, axisMask)
+        now = cartesian.position6d(self._pose(effectorName, space, False))
+        change = cartesian.finite_floats(positionChange, 6, "positionChange")
+        target = [a + b for a, b in zip(now, change, strict=True)]
+        self._set_cartesian(
+            effectorName, space, target, fractionMaxSpeed, axisMask, cartesian.transform_from_6d
+        )
+
+    @served(S)
+    def positionInterpolation(
+        self, effectorName: Any, space: Any, path: Any, axisMask: Any, durations: Any, isAbsolute: Any
+    ) -> None:
+        """Deprecated, blocking: one effector through 6D positions (relative to the current one
+        unless ``isAbsolute``) at the given times."""
+        self.core.log(S, "positionInterpolation", effectorName, space, path, axisMask, durations, isAbsolute)
+        poses = _paths(path, 1)[0]
+        if not isAbsolute:
+            now = cartesian.position6d(self._pose(effectorName, space, False))
+            poses = [[a + float(b) for a, b in zip(now, p, strict=True)] for p in poses]
+        self._interpolate(effectorName, space, [poses], axisMask, durations, cartesian.transform_from_6d)
+
+    @served(S)
+    def transformInterpolation(
+        self, effectorName: Any, space: Any, path: Any, axisMask: Any, duration: Any, isAbsolute: Any
+    ) -> None:
+        """Deprecated, blocking: one effector through transforms (absolute; a relative path is
+        refused, as its composition is ambiguous) at the given times."""
+        self.core.log(S, "transformInterpolation", effectorName, space, path, axisMask, duration, isAbsolute)
+        if not isAbsolute:
+            raise NaoqiError(
+                "relative transform paths are not available in the virtual NAO: use isAbsolute True"
+            )
+        self._interpolate(
+            effectorName, space, _paths(path, 1), axisMask, duration, cartesian.transform_from_list
+        )
+
     # --- whole-body balancer -----------------------------------------------------------------
 
     @served(S)
@@ -504,7 +567,6 @@ ALMOTION_NOT_SERVED: tuple[str, ...] = (
     "setIdlePostureEnabled", "setMoveArmsEnabled", "getMoveArmsEnabled", "angleInterpolationBezier",
     "getTaskList", "areResourcesAvailable", "killTask", "killTasksUsingResources", "killMove", "getCOM",
     "getSensorNames", "setMotionConfig", "updateTrackerTarget", "setDiagnosisEffectEnabled",
-    "positionInterpolation", "transformInterpolation", "setPosition", "setTransform", "changePosition",
     "changeTransform", "getWalkArmsEnabled", "setWalkArmsEnabled", "setWalkTargetVelocity", "walkTo",
     "walkInit", "closeHand", "openHand", "wbSetEffectorControlNumber",
 )  # fmt: skip
