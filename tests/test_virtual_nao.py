@@ -3,12 +3,7 @@ would drive a real robot. References: NAOqi's documented body names and the NaoH
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import select
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -212,10 +207,6 @@ def test_port_in_use_is_a_clear_error(virtual) -> None:
         VirtualNao(listen=virtual.url).start()
 
 
-HAS_MUJOCO = importlib.util.find_spec("naoteleop.robots.mujoco_sim") is not None
-
-
-@pytest.mark.skipif(not HAS_MUJOCO, reason="naoteleop.robots.mujoco_sim is not there yet")
 def test_physics_backend_follows_set_angles() -> None:
     with VirtualNao(physics=True) as v:
         session = qi.Session()
@@ -230,50 +221,36 @@ def test_physics_backend_follows_set_angles() -> None:
             session.close()
 
 
-@pytest.mark.skipif(HAS_MUJOCO, reason="the MuJoCo NAO exists")
-def test_physics_without_mujoco_backend_is_a_clear_error() -> None:
-    with pytest.raises(BackendError, match="MuJoCo"):
-        VirtualNao(physics=True).start()
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def test_cli_serves_until_sigterm_then_stops_cleanly() -> None:
-    url = f"tcp://127.0.0.1:{free_port()}"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "naoteleop.cli", "virtual-nao", "--listen", url],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-        cwd=ROOT,
-        env=env,
+def test_physics_without_mujoco_is_a_clear_error() -> None:
+    """Where MuJoCo is not installed (here: made unimportable in a child process), --physics fails
+    with one error naming MuJoCo, not a traceback from inside the server."""
+    code = (
+        "import sys\n"
+        "sys.modules['mujoco'] = None\n"
+        "from naoteleop.errors import NaoTeleopError\n"
+        "from naoteleop.robots.virtual_nao import VirtualNao\n"
+        "try:\n"
+        "    VirtualNao(listen='tcp://127.0.0.1:0', physics=True).start()\n"
+        "except NaoTeleopError as exc:\n"
+        "    print(type(exc).__name__, exc)\n"
+        "    sys.exit(3)\n"
     )
-    try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 30.0
-        line = ""
-        while url not in line:  # libqi may log to stdout too
-            ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            assert ready, "the virtual NAO did not announce itself"
-            line = proc.stdout.readline()
-            assert line, "the virtual NAO exited"
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert "MuJoCo" in result.stdout or "mujoco" in result.stdout, result.stdout
+
+
+def test_cli_serves_until_sigterm_then_stops_cleanly(tmp_path: Path) -> None:
+    from tests.virtual_nao_process import read_calls, virtual_nao_process
+
+    with virtual_nao_process(tmp_path) as (url, log):  # it checks the clean exit on SIGTERM
         session = qi.Session()
         session.connect(url)
         assert len(session.service("ALMotion").getAngles("Body", True)) == 26
         session.close()
-        proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=15)
-        assert proc.returncode == 0
-        assert "stopped" in rest
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    assert [c["method"] for c in read_calls(log)] == ["getAngles"]  # the call log, written on the way out
 
 
 def test_float_values_survive_the_wire_exactly(client) -> None:
