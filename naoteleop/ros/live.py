@@ -382,13 +382,17 @@ class LiveDriver:
     @staticmethod
     def _ready_goal(ctl: Controller, frame: TargetFrame) -> FloatArray:
         """(J,) the arms solved for ``frame``'s targets from the current command, the legs as they
-        are. Like :meth:`Controller.ready_posture` but from one start only: its restarts can land
-        on a far posture (ElbowYaw flipped by 2.8 rad for arms hanging straight down, 3 s of
-        easing), which a live run would spend not tracking."""
+        are. Like :meth:`Controller.ready_posture` but from one start only, and with WristYaw held
+        (it moves the hand by at most 12 mm): its restarts can land on a far posture (ElbowYaw
+        flipped by 2.8 rad for arms hanging straight down, 3 s of easing) and a free WristYaw
+        wanders by 1.6 rad, time that a live run would spend not tracking (here 0.9 s)."""
         q = ctl.q.copy()
         for chain in ARM_CHAINS:
             idx = ctl.slices[chain]
-            result = ik.solve(chain, frame.points[chain], q0=ctl.q[idx], method=ctl.ik_method, restarts=0)
+            wrist = {nao.joint_names(chain)[-1]: float(ctl.q[idx][-1])}
+            result = ik.solve(
+                chain, frame.points[chain], q0=ctl.q[idx], method=ctl.ik_method, restarts=0, fixed=wrist
+            )
             q[idx] = result.q
             ctl.reach_q[chain] = result.q.copy()
         return q
