@@ -390,8 +390,10 @@ class WholeBody:
     def __init__(self, q0: ArrayLike, config: WholeBodyConfig | None = None) -> None:
         self.config = config or WholeBodyConfig()
         self.kinematics = make_kinematics(self.config.kinematics)
-        import daqp
-
+        try:
+            import daqp
+        except ImportError as err:
+            raise WholeBodyError("the wb solver needs DAQP: pip install 'daqp>=0.11'") from err
         self._daqp = daqp
         cfg = self.config
         self.lower = np.array([nao.JOINTS[n].lower for n in JOINT_NAMES])
