@@ -264,3 +264,17 @@ def test_cli_runs_wb_on_the_mujoco_nao(tmp_path: Path) -> None:
     assert metrics["fell"] is False
     assert metrics["limit_violations"] == 0 and metrics["velocity_violations"] == 0
     assert metrics["max_foot_clearance_m"] > 0.015
+
+
+def test_experiment_right_leg_raise_with_wb_on_mujoco(tmp_path: Path) -> None:
+    """The scripted balance experiment through WholeBodyBalancer: the physics CoM stays inside the
+    support sole, the swing sole 3 cm up for 1.5 s, the seed's phases in order."""
+    from naoteleop.experiments import run_experiment
+
+    m = run_experiment("right-leg-raise", backend="mujoco", solver="wb", out_dir=tmp_path)
+    assert not m["fell"]
+    assert m["swing_above_3cm_s"] >= 1.5 and m["single_support_s"] >= 1.5
+    assert m["min_com_margin_m"] > 0.005  # the simulator's CoM against the world contact polygon
+    assert m["max_torso_tilt_deg"] < 10.0
+    assert m["limit_violations"] == 0 and m["rate_violations"] == 0
+    assert m["phases"] == ["stand", "shift", "single", "land", "recenter", "stand"]
