@@ -21,12 +21,9 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import platform
 import sys
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -34,12 +31,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import figures  # noqa: E402  (bench/figures.py: --write)
+
 from naoteleop.retarget import Retargeter  # noqa: E402  (after the path set-up)
 from naoteleop.skeleton import FloatArray, Motion  # noqa: E402
 from naoteleop.sources.camera import stream  # noqa: E402
 from naoteleop.sources.camera.demo_video import make_video  # noqa: E402
 
-RESULTS = ROOT / "bench" / "results"
+RESULTS = figures.RESULTS
 ARM_JOINTS = ("left_shoulder", "left_elbow", "left_hand", "right_shoulder", "right_elbow", "right_hand")
 MIN_CUTOFFS = (0.35, 0.6, 1.0, 1.5, 2.5, 4.0, 6.0, 10.0)
 BETAS = (0.0, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
@@ -112,6 +111,7 @@ def main() -> None:
     parser.add_argument("--write", action="store_true", help="write bench/results/camera_filter.*")
     args = parser.parse_args()
     t0 = time.perf_counter()
+    started = figures.now()
     with tempfile.TemporaryDirectory() as tmp:
         video = args.video or make_video(
             Path(tmp) / "shaky.mp4", "camera", seconds=8.0, fps=25.0, shaky=True,
@@ -170,17 +170,11 @@ def main() -> None:
     )
     print(md)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        meta = {
-            "date": datetime.now(UTC).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {platform.python_version()}, 2 shared cores",
-            "frames": len(t), "video": str(args.video or "demo_video camera 8 s 25 fps"),
-            "wall_s": time.perf_counter() - t0,
-        }  # fmt: skip
         rms_m = {k: {"joints": v[0], "right_arm_target": v[1]} for k, v in rows.items()}
-        result = {"meta": meta, "tuned": tuned, "depth": depth, "plane": plane, "rms_m": rms_m}
-        (RESULTS / "camera_filter.json").write_text(json.dumps(result, indent=1) + "\n")
-        (RESULTS / "camera_filter.md").write_text(md)
+        video_name = str(args.video or "demo_video camera 8 s 25 fps, shaky")
+        raw = {"tuned": tuned, "depth": depth, "plane": plane, "rms_m": rms_m, "frames": len(t),
+               "video": video_name, "wall_s": time.perf_counter() - t0}  # fmt: skip
+        figures.write("camera_filter", raw, md, started=started)
         plot(t, raw_target, filt_target, true_target, RESULTS / "camera_filter.png")
 
 

@@ -21,13 +21,10 @@ machine is shared: the load average at the start is recorded with the figures.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +32,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import figures  # noqa: E402  (bench/figures.py: --write)
+
 from naoteleop import controller  # noqa: E402  (after the path set-up)
 from naoteleop.robots.base import make_robot  # noqa: E402
 from naoteleop.sources.camera import capture, stream  # noqa: E402
 from naoteleop.sources.camera.demo_video import make_video  # noqa: E402
 from naoteleop.sources.camera.pose import PoseEstimator  # noqa: E402
 
-RESULTS = ROOT / "bench" / "results"
 WARMUP = 5  # images not counted: the model's first images are slow (graph start-up)
 
 
@@ -81,6 +79,8 @@ def sequential(video: Path) -> dict[str, float]:
         "pose_p50_ms": float(np.percentile(model, 50)),
         "rest_p50_ms": float(np.percentile(lat - np.array(model), 50)),
         "decode_ms": decode_ms,
+        "width": images[0][1].shape[1],
+        "height": images[0][1].shape[0],
     }
 
 
@@ -109,6 +109,7 @@ def main() -> None:
     parser.add_argument("--write", action="store_true", help="write bench/results/camera_latency.{json,md}")
     args = parser.parse_args()
     load = os.getloadavg()[0]
+    started = figures.now()
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         video = args.video or make_video(
@@ -119,7 +120,8 @@ def main() -> None:
     goal_fps, goal_p99 = seq["fps"] >= 25.0, seq["p99_ms"] < 60.0
     md = (
         f"Image in to joint command out, {seq['images']} images of "
-        f"{'the demo video' if args.video is None else args.video.name} (640 x 704, 25 fps), "
+        f"{'the demo video' if args.video is None else args.video.name} "
+        f"({seq['width']} x {seq['height']}, 25 fps), "
         f"kinematic NAO; load average {load:.1f} on 2 cores at the start.\n\n"
         "| measure | p50 [ms] | p99 [ms] | frames/s | goal |\n|---|---:|---:|---:|---|\n"
         "| sequential: pose + skeleton + filter + retarget + tick "
@@ -136,17 +138,9 @@ def main() -> None:
     )
     print(md)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        meta = {
-            "date": datetime.now(UTC).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {platform.python_version()}, 2 shared cores",
-            "load_average_1min": load, "wall_s": time.perf_counter() - t_start,
-            "video": str(args.video or f"demo_video camera {args.seconds} s 25 fps"),
-        }  # fmt: skip
-        (RESULTS / "camera_latency.json").write_text(
-            json.dumps({"meta": meta, "sequential": seq, "live": liv}, indent=1) + "\n"
-        )
-        (RESULTS / "camera_latency.md").write_text(md)
+        video_name = str(args.video or f"demo_video camera {args.seconds} s 25 fps")
+        raw = {"sequential": seq, "live": liv, "video": video_name, "wall_s": time.perf_counter() - t_start}
+        figures.write("camera_latency", raw, md, started=started)
 
 
 if __name__ == "__main__":

@@ -12,10 +12,7 @@ bench/results/camera_scale.{json,md}.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import sys
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +20,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import figures  # noqa: E402  (bench/figures.py: --write)
+
 from naoteleop.sources.camera import landmarks as lm  # noqa: E402  (after the path set-up)
 from naoteleop.sources.camera.capture import cv2_module  # noqa: E402
 from naoteleop.sources.camera.demo_video import photo  # noqa: E402
 from naoteleop.sources.camera.pose import PoseEstimator  # noqa: E402
 
-RESULTS = ROOT / "bench" / "results"
 SCALES = (1.0, 0.7, 0.5)
 MEASURES = {
     "shoulder width": ("left_shoulder", "right_shoulder"),
@@ -43,6 +41,7 @@ def main() -> None:
     )
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args()
+    started = figures.now()
     cv2 = cv2_module()
     image = photo("astronaut")
     rows: dict[str, dict[str, float]] = {}
@@ -65,11 +64,7 @@ def main() -> None:
     )  # fmt: skip
     print(md)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        meta = {"date": datetime.now(UTC).isoformat(timespec="seconds"),
-                "machine": f"{platform.machine()}, {platform.python_version()}"}  # fmt: skip
-        (RESULTS / "camera_scale.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
-        (RESULTS / "camera_scale.md").write_text(md)
+        figures.write("camera_scale", {"rows": rows}, md, started=started)
 
 
 if __name__ == "__main__":
