@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # `sudo apt-get install ...` line it prints.
 APT_PACKAGES := ros-core python3-rospy python3-tf2-ros python3-rosbag python3-roslaunch \
   python3-rosnode python3-geometry-msgs python3-sensor-msgs python3-visualization-msgs python3-venv \
-  chromium
+  chromium openssl
 # ROS 1 (Debian's ros_comm) imports only into Debian's own Python: the ROS nodes run from a second
 # venv made from it that sees the system's packages, with the project and its runtime pins.
 SYSTEM_PYTHON ?= /usr/bin/python3

@@ -23,7 +23,7 @@ EXPERIMENTS_HELP = (
     "run through the whole pipeline: right-arm-raise, left-arm-raise, both-arms, ..."
 )
 DEMO_MOTIONS: tuple[str, ...] = ("right-arm-raise", "both-arms", "left-leg-raise")
-SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb")  # naoteleop.controller.SOLVERS (not imported here)
+SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb", "naoqi")  # naoteleop.controller.SOLVERS (not imported)
 DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq", "wb")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
@@ -71,7 +71,8 @@ def _add_common_run_options(
         "--solver",
         default="dq",
         choices=SOLVERS,
-        help="the seed's per-limb IK dq or matrix (with the static balance), or the whole-body QP wb "
+        help="the seed's per-limb IK dq or matrix (with the static balance), the whole-body QP wb, or "
+        "naoqi: the robot's own Cartesian control, ALMotion.setPositions, with --backend naoqi only "
         "(default: dq)",
     )
     p.add_argument(
@@ -235,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a --listen address other than loopback (the virtual NAO is then reachable "
         "from other machines)",
     )
+    p_virtual.add_argument(
+        "--call-log",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="when stopping, write every call received to FILE (JSON lines: method, arguments, time)",
+    )
     return parser
 
 
@@ -257,6 +265,13 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--user", default=None, help="NAOqi 2.9 user (tcps:// only)")
     p.add_argument("--token", default=None, help="NAOqi 2.9 token or password (tcps:// only)")
+    p.add_argument(
+        "--trust-fingerprint",
+        default=None,
+        metavar="SHA256:..",
+        help="trust a tcps:// robot met for the first time if its certificate has this fingerprint "
+        "(then pinned in ~/.config/naoteleop/known_robots, like SSH's known_hosts)",
+    )
     p.add_argument(
         "--max-speed",
         type=_fraction,
@@ -317,17 +332,40 @@ def _controller_config(args: argparse.Namespace) -> Any:
     )
 
 
+def _check_solver_backend(args: argparse.Namespace) -> None:
+    """``--solver naoqi`` is the robot's own IK: only a NAOqi robot has it."""
+    if getattr(args, "solver", None) == "naoqi" and getattr(args, "backend", None) != "naoqi":
+        raise InvalidInputError(
+            f"--solver naoqi needs --backend naoqi (the robot's own ALMotion.setPositions), "
+            f"not --backend {args.backend}; use --solver matrix or dq there"
+        )
+
+
+def _confirm_fingerprint(presented: str) -> bool:
+    """Ask on an interactive terminal whether to trust a robot's certificate (SSH-style)."""
+    if not (sys.stdin.isatty() and sys.stderr.isatty()):
+        return False
+    sys.stderr.write(
+        f"The robot presents a certificate with fingerprint\n  {presented}\nCompare it with the one "
+        "the robot shows. Trust it and remember it? [y/N] "
+    )
+    sys.stderr.flush()
+    return sys.stdin.readline().strip().lower() in ("y", "yes")
+
+
 def _robot(args: argparse.Namespace) -> Any:
     from naoteleop.robots.base import make_robot
 
+    _check_solver_backend(args)
     if args.backend == "naoqi":
         if not args.url:
             raise InvalidInputError(
                 "--backend naoqi needs --url tcp://HOST:PORT (NAO's default port is 9559)"
             )
         return make_robot(
-            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed
-        )
+            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed,
+            trust_fingerprint=getattr(args, "trust_fingerprint", None), confirm=_confirm_fingerprint,
+        )  # fmt: skip
     return make_robot(args.backend)
 
 
@@ -424,6 +462,7 @@ def _camera_source(args: argparse.Namespace) -> Any:
 
 
 def _run_run(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import sources
     from naoteleop.sources.camera.capture import is_camera_spec
 
@@ -445,6 +484,7 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import sources
 
     # one reader for every bag (naoteleop's own, cut short by a killed run or not, and any other
@@ -511,6 +551,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import experiments, report, sources
 
     if args.view is not None and args.name in experiments.EXPERIMENTS:
@@ -585,7 +626,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
-    virtual_nao.serve(listen=args.listen, physics=args.physics, allow_remote=args.allow_remote)
+    virtual_nao.serve(
+        listen=args.listen, physics=args.physics, allow_remote=args.allow_remote, call_log=args.call_log
+    )
     return 0
 
 
