@@ -552,6 +552,8 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 def _run_experiment(args: argparse.Namespace) -> int:
     _check_solver_backend(args)
+    import numpy as np
+
     from naoteleop import experiments, report, sources
 
     if args.view is not None and args.name in experiments.EXPERIMENTS:
@@ -578,8 +580,10 @@ def _run_experiment(args: argparse.Namespace) -> int:
         gain=args.gain,
         damping=args.damping,
     )
+    with np.load(out / "timeseries.npz") as series:
+        index = report.write_experiment_report(args.name, metrics, dict(series), out)
     print(report.format_table([(args.name, metrics)]))
-    print(f"metrics: {out / 'metrics.json'}")
+    print(f"report: {index}")
     return 0
 
 

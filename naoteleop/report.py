@@ -648,6 +648,72 @@ def write_report(run: RunLog, out_dir: Path | str) -> Path:
     return index
 
 
+def plot_experiment(series: Mapping[str, Any], path: Path, title: str = "") -> Path:
+    """A balance experiment over time: torso tilt, CoM margin and swing-sole height, one-foot
+    spans shaded (``series``: arrays ``t`` [s], ``tilt_deg``, ``margin_m``, ``swing_height_m``,
+    ``single`` as :func:`naoteleop.experiments.run_experiment` writes them)."""
+    from matplotlib.patches import Patch
+
+    t = np.asarray(series["t"], dtype=np.float64)
+    single = np.asarray(series.get("single", np.zeros(len(t))), dtype=bool)
+    fig = _new_figure(figsize=(11, 7.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    rows = (
+        ("tilt_deg", 1.0, "torso tilt [deg]", "tab:purple"),
+        ("margin_m", 1000.0, "CoM margin [mm] (> 0 inside)", "black"),
+        ("swing_height_m", 1000.0, "swing sole height [mm]", "tab:blue"),
+    )
+    for ax, (key, scale, label, colour) in zip(axes, rows, strict=True):
+        values = np.asarray(series.get(key, np.full(len(t), np.nan)), dtype=np.float64)
+        if len(t):
+            edges = np.flatnonzero(np.diff(np.r_[0, single.astype(int), 0]))
+            for start, stop in zip(edges[::2], edges[1::2], strict=True):
+                ax.axvspan(t[start], t[min(stop, len(t)) - 1], color="tab:orange", alpha=0.15, lw=0)
+        ax.plot(t, values * scale, color=colour, lw=1.3)
+        if not np.isfinite(values).any():
+            ax.text(
+                0.5, 0.5, "not measured on this backend", transform=ax.transAxes, ha="center", color="0.4"
+            )
+        if key == "margin_m":
+            ax.axhline(0.0, color="tab:red", lw=1.0, ls="--")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    fig.legend(
+        handles=[Patch(color="tab:orange", alpha=0.3, label="one-foot support")],
+        loc="outside upper right",
+        fontsize=8,
+    )
+    fig.suptitle(f"Balance experiment{': ' + title if title else ''}")
+    return _save(fig, path)
+
+
+def write_experiment_report(
+    name: str, metrics: Mapping[str, Any], series: Mapping[str, Any], out_dir: Path | str
+) -> Path:
+    """The page of a scripted balance experiment, like a run's: its table (:func:`format_table`),
+    the time plot (:func:`plot_experiment`) and every metric. Returns the ``index.html`` path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    png = plot_experiment(series, out / "experiment.png", title=name)
+    header, rows = _summary_columns([(name, metrics)])
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    cells = "".join(f"<td>{html.escape(_cell(v))}</td>" for v in rows[0])
+    body = "\n".join(
+        [
+            '<p class="muted">Raw numbers (SI units): <a href="metrics.json">metrics.json</a>, '
+            "time series: timeseries.npz. Below, distances in millimetres, angles in degrees.</p>",
+            f'<div class="wide"><table>\n<tr>{head}</tr>\n<tr>{cells}</tr>\n</table></div>',
+            "<h2>Plots</h2>",
+            _figure(png.name, "Torso tilt, CoM margin and swing-sole height over time"),
+            "<h2>Metrics</h2>\n" + _kv_table(_flatten(jsonable(metrics))),
+        ]
+    )
+    index = out / "index.html"
+    index.write_text(_page(f"{name} (balance experiment)", body), "utf8")
+    return index
+
+
 # ----------------------------------------------------------------------------------------------
 # Several runs
 

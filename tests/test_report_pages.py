@@ -38,3 +38,16 @@ def test_every_table_header_has_its_unit() -> None:
 def test_plot_titles_name_the_file_not_its_path() -> None:
     assert report._short("/home/someone/very/long/path/to/clip_01.bvh") == "clip_01.bvh"
     assert report._short("synthetic:right-arm-raise") == "synthetic:right-arm-raise"
+
+
+def test_experiment_writes_the_run_table_and_a_report_page(tmp_path, capsys) -> None:
+    from naoteleop import cli
+
+    out = tmp_path / "exp"
+    assert cli.main(["experiment", "right-leg-raise", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "min CoM margin [mm]" in printed.splitlines()[0]  # the same table as `run`, balance columns
+    page = (out / "index.html").read_text("utf8")
+    assert '<img src="experiment.png"' in page
+    assert (out / "experiment.png").stat().st_size > 10_000  # a drawn figure, not an empty canvas
+    assert "<th>min_com_margin [mm]</th>" in page
