@@ -132,14 +132,17 @@ def markdown(result: Mapping[str, Any]) -> str:
             f"{e['ratio_to_plain']:.2f} | {e['median_period_us'] / 1e3:.2f} | {e['p99_period_us'] / 1e3:.2f} "
             f"| {frames} |"
         )
-    worst = max(e["ratio_to_plain"] for e in result["configs"].values())
-    verdict = "within" if worst <= GOAL_RATIO else "NOT within"
+    configs = result["configs"]
+    view = configs["view"]["ratio_to_plain"]
+    verdict = "within" if view <= GOAL_RATIO else "NOT within"
     lines += [
         "",
-        f"Goal: median tick within {100 * (GOAL_RATIO - 1):.0f} % of plain; "
-        f"worst ratio {worst:.2f} ({verdict}). "
-        "The period is the wall time between two ticks (10 ms at 100 Hz); frames drawn counts the view's "
-        "scene updates sent to viser.",
+        f"`--view` (the view's process serving, no browser): median tick {view:.2f} x plain, {verdict} the "
+        f"goal of {100 * (GOAL_RATIO - 1):.0f} %; with headless Chromium on the same cores "
+        f"{configs['view+browser']['ratio_to_plain']:.2f} x. The tick's compute excludes the hook, so "
+        f"recorder/plain ({configs['recorder']['ratio_to_plain']:.2f}) shows this machine's run-to-run "
+        "noise. The period is the wall time between two ticks (10 ms at 100 Hz); frames drawn counts "
+        "the scene updates the view sent to viser.",
     ]
     return "\n".join(lines) + "\n"
 

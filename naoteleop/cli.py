@@ -100,6 +100,11 @@ def _add_view_option(p: argparse.ArgumentParser) -> None:
         help="serve a live 3-D view of the run at http://127.0.0.1:PORT (another host only when "
         "named; needs naoteleop[view])",
     )
+    p.add_argument(
+        "--view-wait",
+        action="store_true",
+        help="with --view: start the run once a browser shows the page",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -322,6 +327,8 @@ def _live_view(args: argparse.Namespace, label: str) -> Any:
         live = LiveView(host, port, label=label)
         args.live_view = live
         where = "" if view.is_loopback(host) else " (reachable from other machines)"
+        if not getattr(args, "realtime", False) and getattr(args, "backend", "") != "naoqi":
+            where += " (not --realtime: the simulation runs as fast as it can)"
         print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
     return live
 
@@ -351,6 +358,10 @@ def teleoperate(
     viewed = Recorder(robot)
     if live is not None:
         live.attach(robot, label)
+        if getattr(args, "view_wait", False) and not getattr(args, "view_waited", False):
+            print(f"view: waiting for a browser at {live.url}", file=sys.stderr, flush=True)
+            live.wait_for_browser()
+            args.view_waited = True
     try:
         options = controller.RunOptions(
             realtime=args.realtime,
@@ -417,7 +428,7 @@ def _run_demo(args: argparse.Namespace) -> int:
             solver=solver, gain=None, damping=None, preset=preset_name, rate=100.0, realtime=False,
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
             max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
-            live_view=getattr(args, "live_view", None),
+            live_view=getattr(args, "live_view", None), view_wait=args.view_wait and i == 1,
         )  # fmt: skip
         log = teleoperate(
             sources.synthetic(motion_name), run_args, args.out / name, name, record=args.out / name / "bag"
@@ -496,7 +507,7 @@ def _run_view(args: argparse.Namespace) -> int:
     host, port = view.parse_address(args.serve)
     snapshots, meta = capture.load(args.path)
     label = str(meta.get("title") or args.path.name)
-    player = Player(snapshots, label, host, port, start_s=args.start)
+    player = Player(snapshots, label, host, port, start_s=args.start, geoms=meta.get("geoms"))
     where = "" if view.is_loopback(host) else " (reachable from other machines)"
     print(
         f"view: {player.url}{where} ({len(snapshots)} frames, {snapshots[-1].t:.1f} s); Ctrl-C stops",

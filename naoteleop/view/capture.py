@@ -121,8 +121,8 @@ def take(event: Any, geoms: SimGeoms | None = None, *, with_geoms: bool = True) 
 
 
 class Recorder:
-    """Keeps a snapshot every ``1 / rate_hz`` of run time (no geoms: the robot is redrawn from
-    its angles); :meth:`save` writes them. Use as :attr:`RunOptions.on_tick`."""
+    """Keeps a snapshot every ``1 / rate_hz`` of run time (a simulator's geom poses included, as
+    float32); :meth:`save` writes them. Use as :attr:`RunOptions.on_tick`."""
 
     def __init__(self, robot: Any = None, rate_hz: float = RECORD_RATE_HZ) -> None:
         self.period = 1.0 / rate_hz
@@ -134,13 +134,14 @@ class Recorder:
         if event.t + 1e-9 < self._next_t:
             return
         self._next_t = event.t + self.period
-        self.snapshots.append(take(event, self.geoms, with_geoms=False))
+        self.snapshots.append(take(event, self.geoms))
 
     def save(self, out_dir: Path | str, meta: dict[str, Any] | None = None) -> Path:
         """Write ``out_dir/view.npz`` (compressed; float32 positions) and return its path."""
         path = Path(out_dir) / RECORD_FILE
         path.parent.mkdir(parents=True, exist_ok=True)
-        arrays: dict[str, Any] = pack(self.snapshots, meta or {})
+        shapes = None if self.geoms is None else self.geoms.shapes()
+        arrays: dict[str, Any] = pack(self.snapshots, meta or {}, shapes)
         np.savez_compressed(path, **arrays)
         return path
 
@@ -169,8 +170,10 @@ def _chain_rows(items: Sequence[dict[str, FloatArray]], chains: Sequence[str]) -
     return out
 
 
-def pack(snapshots: Sequence[Snapshot], meta: dict[str, Any]) -> dict[str, np.ndarray]:
-    """The arrays of ``view.npz`` (N snapshots)."""
+def pack(
+    snapshots: Sequence[Snapshot], meta: dict[str, Any], shapes: GeomShapes | None = None
+) -> dict[str, np.ndarray]:
+    """The arrays of ``view.npz`` (N snapshots; the simulator's geoms if ``shapes``)."""
     n = len(snapshots)
     polygons = np.full((n, MAX_POLYGON, 2), np.nan, dtype=np.float32)
     for i, s in enumerate(snapshots):
@@ -178,7 +181,7 @@ def pack(snapshots: Sequence[Snapshot], meta: dict[str, Any]) -> dict[str, np.nd
         polygons[i, : len(poly)] = poly
     nan3 = np.full((len(OPENNI_JOINTS), 3), np.nan)
     nan44 = np.full((4, 4), np.nan)
-    return {
+    out = {
         "t": np.array([s.t for s in snapshots], dtype=float),
         "angles": np.array([s.angles for s in snapshots], dtype=np.float32).reshape(n, len(JOINT_NAMES)),
         "mode": np.array([s.mode for s in snapshots], dtype="U8"),
@@ -203,12 +206,22 @@ def pack(snapshots: Sequence[Snapshot], meta: dict[str, Any]) -> dict[str, np.nd
         "mirror": np.array([s.mirror for s in snapshots], dtype=bool),
         "meta": np.array(json.dumps(meta, default=str)),
     }
+    if shapes is not None and all(s.geom_poses is not None for s in snapshots):
+        out["geom_types"] = np.asarray(shapes.types)
+        out["geom_sizes"] = np.asarray(shapes.sizes)
+        out["geom_rgba"] = np.asarray(shapes.rgba)
+        out["geom_poses"] = np.array([s.geom_poses for s in snapshots], dtype=np.float32).reshape(
+            n, len(shapes.types), 3, 4
+        )
+    return out
 
 
 def unpack(arrays: Any) -> tuple[list[Snapshot], dict[str, Any]]:
-    """Snapshots and meta from the arrays of :func:`pack` (an ``np.load`` result)."""
+    """Snapshots and meta from the arrays of :func:`pack` (an ``np.load`` result); the meta's
+    ``"geoms"`` holds the :class:`GeomShapes` where the run had a simulator."""
     try:
         t = np.asarray(arrays["t"], dtype=float)
+        geoms = np.asarray(arrays["geom_poses"], dtype=float) if "geom_poses" in arrays else None
         out = []
         for i in range(len(t)):
             rot = np.asarray(arrays["person_rotation"][i], dtype=float)
@@ -230,9 +243,16 @@ def unpack(arrays: Any) -> tuple[list[Snapshot], dict[str, Any]]:
                     person_rotation=rot if np.isfinite(rot).all() else None,
                     mirror=bool(arrays["mirror"][i]),
                     torso_pose=pose if np.isfinite(pose).all() else None,
+                    geom_poses=None if geoms is None else geoms[i],
                 )
             )
         meta = json.loads(str(arrays["meta"]))
+        if geoms is not None:
+            meta["geoms"] = GeomShapes(
+                np.asarray(arrays["geom_types"]),
+                np.asarray(arrays["geom_sizes"]),
+                np.asarray(arrays["geom_rgba"]),
+            )
     except (KeyError, ValueError, IndexError) as exc:
         raise FileFormatError(f"not a naoteleop view recording ({exc})") from exc
     return out, meta

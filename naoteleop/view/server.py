@@ -315,6 +315,7 @@ def _serve_live(host: str, port: int, label: str, inbox: Any, outbox: Any) -> No
     except Exception as exc:
         outbox.put(("error", str(exc)))
         return
+    server.on_client_connect(lambda _client: outbox.put(("client",)))
     outbox.put(("ready", int(server.get_port())))
     drawer: SceneDrawer | None = None
     shapes: GeomShapes | None = None
@@ -382,6 +383,8 @@ class LiveView:
         self._process.start()
         try:
             reply = self._outbox.get(timeout=start_timeout_s)
+            while reply[0] == "client":  # a page connected before the "ready" was read
+                reply = self._outbox.get(timeout=start_timeout_s)
         except queue.Empty:
             self._process.terminate()
             raise BackendError(f"--view {host}:{port}: the view did not start") from None
@@ -412,6 +415,15 @@ class LiveView:
         shapes = None if self._geoms is None else self._geoms.shapes()
         self._inbox.put(("attach", self.label, shapes), timeout=10)
 
+    def wait_for_browser(self, timeout_s: float | None = None) -> bool:
+        """Block until a browser shows the page (True), or ``timeout_s`` passes (False)."""
+        try:
+            while self._outbox.get(timeout=timeout_s)[0] != "client":
+                pass
+        except queue.Empty:
+            return False
+        return True
+
     def on_tick(self, event: Any) -> None:
         """On the control thread: a snapshot at most every ``1 / rate_hz`` s of wall time, offered
         to the view's process without waiting."""
@@ -436,6 +448,8 @@ class LiveView:
         try:
             self._inbox.put(("stop",), timeout=5)
             reply = self._outbox.get(timeout=20)
+            while reply[0] == "client":
+                reply = self._outbox.get(timeout=20)
             if reply[0] == "stopped":
                 self.frames_drawn, self.errors = int(reply[1]), list(reply[2])
         except (queue.Empty, queue.Full):
@@ -457,16 +471,23 @@ class Player:
         label: the panel's title.
         host, port: where to serve.
         start_s: the slider's first position [s].
+        geoms: the simulator's geoms the snapshots carry poses of, or None.
     """
 
     def __init__(
-        self, snapshots: Sequence[Snapshot], label: str, host: str, port: int, start_s: float = 0.0
+        self,
+        snapshots: Sequence[Snapshot],
+        label: str,
+        host: str,
+        port: int,
+        start_s: float = 0.0,
+        geoms: GeomShapes | None = None,
     ) -> None:
         self.snapshots = list(snapshots)
         self.times = np.array([s.t for s in self.snapshots])
         self.server = start_server(host, port)
         self.host, self.port = host, int(self.server.get_port())
-        self.drawer = SceneDrawer(self.server, label)
+        self.drawer = SceneDrawer(self.server, label, geoms)
         gui = self.server.gui
         t0, t1 = float(self.times[0]), float(self.times[-1])
         step = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 0.1
