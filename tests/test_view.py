@@ -160,9 +160,10 @@ def test_core_and_cli_import_no_viser_and_a_missing_extra_says_what_to_install()
     assert "pip install 'naoteleop[view]'" in out.stderr
 
 
-def test_live_view_process_draws_a_mujoco_run_with_its_geoms() -> None:
+def test_live_view_process_draws_a_mujoco_run_with_its_geoms(tmp_path: Path) -> None:
     """The live view's own process builds the scene (MuJoCo geoms included) from the run's
-    snapshots; nothing of it fails, and the run's log is the same as without the view."""
+    snapshots; nothing of it fails, the run's log is the same as without the view, and the
+    recording keeps the geoms' poses for the player."""
     from naoteleop import controller, sources
     from naoteleop.robots.mujoco_sim import MujocoRobot
     from naoteleop.view.server import LiveView
@@ -177,12 +178,23 @@ def test_live_view_process_draws_a_mujoco_run_with_its_geoms() -> None:
         assert (
             live._geoms is not None and len(live._geoms.types) == robot.model.ngeom - 1
         )  # all but the floor
-        viewed = controller.run(motion, robot, config, controller.RunOptions(on_tick=live))
+        recorder = capture.Recorder(robot)
+        options = controller.RunOptions(on_tick=capture.chained(recorder, live))
+        viewed = controller.run(motion, robot, config, options)
     finally:
         live.close()
     assert live.snapshots_taken > 0 and live.frames_drawn > 0
     assert live.errors == []
     np.testing.assert_array_equal(plain.commanded, viewed.commanded)  # the view changes nothing
+    recorder.save(tmp_path)
+    snaps, meta = capture.load(tmp_path)
+    shapes = meta["geoms"]
+    assert len(shapes.types) == robot.model.ngeom - 1
+    last = snaps[-1].geom_poses
+    assert last is not None and last.shape == (len(shapes.types), 3, 4)
+    torso_geom = int(np.flatnonzero(robot.model.geom_bodyid == robot.model.body("torso").id)[0])
+    index = int(np.flatnonzero(np.flatnonzero(robot.model.geom_type != 0) == torso_geom)[0])
+    np.testing.assert_allclose(last[index, :, 3], robot.data.geom_xpos[torso_geom], atol=0.05)
 
 
 def test_a_bag_plays_back_with_its_angles_targets_and_support(tmp_path: Path) -> None:
