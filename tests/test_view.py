@@ -194,7 +194,10 @@ def test_live_view_process_draws_a_mujoco_run_with_its_geoms(tmp_path: Path) -> 
     assert last is not None and last.shape == (len(shapes.types), 3, 4)
     torso_geom = int(np.flatnonzero(robot.model.geom_bodyid == robot.model.body("torso").id)[0])
     index = int(np.flatnonzero(np.flatnonzero(robot.model.geom_type != 0) == torso_geom)[0])
-    np.testing.assert_allclose(last[index, :, 3], robot.data.geom_xpos[torso_geom], atol=0.05)
+    T = snaps[-1].torso_pose  # the torso geom sits where the torso body's pose puts it
+    assert T is not None
+    expected = T[:3, :3] @ robot.model.geom_pos[torso_geom] + T[:3, 3]
+    np.testing.assert_allclose(last[index, :, 3], expected, atol=1e-5)
 
 
 def test_a_bag_plays_back_with_its_angles_targets_and_support(tmp_path: Path) -> None:
