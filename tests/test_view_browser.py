@@ -93,6 +93,22 @@ def nao_pixels(pixels: np.ndarray) -> int:
     return int(np.sum((b > r + 50) & (b > g + 25)))
 
 
+def changed_pixels(a: np.ndarray, b: np.ndarray) -> int:
+    return int((np.abs(a - b).sum(axis=-1) > 30).sum())
+
+
+def settled_canvas(browser: Browser, path: Path, tries: int = 6) -> np.ndarray:
+    """The canvas once two screenshots in a row agree (the camera's first moves have ended)."""
+    previous = canvas_pixels(browser.screenshot(path))
+    for _ in range(tries):
+        browser.pump(0.5)
+        current = canvas_pixels(browser.screenshot(path))
+        if changed_pixels(previous, current) < 50:
+            return current
+        previous = current
+    return previous
+
+
 def only_loopback(requests: list[str], url: str) -> list[str]:
     """The requests that went anywhere but the view's own server (data: and blob: are local)."""
     ws = url.replace("http://", "ws://")
@@ -162,22 +178,22 @@ def test_player_draws_the_frame_the_slider_asks_for(tmp_path: Path) -> None:
             browser.dismiss_notifications()
             browser.pump(1.0)
             assert abs(run_time_shown(browser) - 2.5) < 0.05
-            raised = canvas_pixels(browser.screenshot(tmp_path / "slider-2.5.png"))
+            raised = settled_canvas(browser, tmp_path / "slider-2.5.png")
             assert browser.evaluate("(() => { const t = document.querySelector('[role=slider]');"
                                     " if (!t) return false; t.focus(); return true; })()")  # fmt: skip
             browser.press("Home")
             browser.pump(1.0)
             assert run_time_shown(browser) == 0.0
-            start = canvas_pixels(browser.screenshot(tmp_path / "slider-0.png"))
+            start = settled_canvas(browser, tmp_path / "slider-0.png")
             browser.press("End")
             browser.pump(1.0)
             assert run_time_shown(browser) > 4.5
             browser.press("Home")
             browser.pump(1.0)
-            again = canvas_pixels(browser.screenshot(tmp_path / "slider-0-again.png"))
+            again = settled_canvas(browser, tmp_path / "slider-0-again.png")
             assert only_loopback(browser.requests, url) == []
     finally:
         served.stop()
     assert nao_pixels(raised) > 300 and nao_pixels(start) > 300
-    assert (np.abs(raised - start).sum(axis=-1) > 30).sum() > 100  # two positions, two pictures
-    assert (np.abs(again - start).sum(axis=-1) > 30).sum() < 50  # the same position, the same picture
+    assert changed_pixels(raised, start) > 300  # two positions, two pictures
+    assert changed_pixels(again, start) < 50  # the same position, the same picture
