@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # `sudo apt-get install ...` line it prints.
 APT_PACKAGES := ros-core python3-rospy python3-tf2-ros python3-rosbag python3-roslaunch \
   python3-rosnode python3-geometry-msgs python3-sensor-msgs python3-visualization-msgs python3-venv \
-  chromium
+  chromium openssl
 # ROS 1 (Debian's ros_comm) imports only into Debian's own Python: the ROS nodes run from a second
 # venv made from it that sees the system's packages, with the project and its runtime pins.
 SYSTEM_PYTHON ?= /usr/bin/python3
@@ -66,7 +66,8 @@ bench: install
 # then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
 # Add a script here as `name.py` (run with --write); `make render` only copies the tables.
 BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
-  hostile_files.py teleop_bench.py wb_bench.py real_motion.py view_bench.py
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py view_bench.py \
+  camera_scale.py camera_filter.py camera_latency.py
 figures: install
 	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done
 	$(PY) bench/view_screenshot.py

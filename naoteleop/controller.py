@@ -53,10 +53,15 @@ ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
-Solver = Literal["dq", "matrix", "wb"]
-SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb")
+ROBOT_SOLVER: Literal["naoqi"] = "naoqi"
+"""The solver that leaves the arms' IK to the robot (``ALMotion.setPositions``); naoteleop's own
+matrix IK then serves where the controller still needs one (the ready posture, the legs)."""
+
+Solver = Literal["dq", "matrix", "wb", "naoqi"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb", ROBOT_SOLVER)
 """The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
-legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
+legs), the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem), and
+``naoqi``, the robot's own Cartesian control for the arms (with the static balance on the legs)."""
 
 PRESETS: dict[str, dict[str, tuple[float, float]]] = {
     # name: {solver: (gain K [1/s], damping k [m])}; wb's damping is its QP's own (not k)
@@ -75,9 +80,16 @@ def check_solver(solver: str) -> None:
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
 
+def own_solver(solver: str) -> str:
+    """The IK method (or preset entry) naoteleop itself uses for ``solver``: ``"matrix"`` for the
+    robot's own IK, the solver itself otherwise."""
+    return "matrix" if solver == ROBOT_SOLVER else solver
+
+
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
     check_solver(solver)
+    solver = own_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
     return PRESETS[name][solver]
@@ -88,7 +100,9 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"``, ``"matrix"`` or ``"wb"`` (see :data:`SOLVERS`).
+        solver: ``"dq"``, ``"matrix"``, ``"wb"`` (see :data:`SOLVERS`) or ``"naoqi"`` (the arms'
+            targets go to the robot's own Cartesian control, a backend with ``set_positions``;
+            the legs keep the balance).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
@@ -127,6 +141,14 @@ class ControllerConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"controller option {name} must be >= 0, got {value}")
+
+    @property
+    def ik_solver(self) -> ik.Method:
+        """The per-limb IK method naoteleop runs where it needs one (the ready posture, the legs,
+        the balance): ``"matrix"`` for ``naoqi`` (:func:`own_solver`), ``"dq"`` for ``wb``."""
+        if self.solver == "wb":
+            return "dq"
+        return "dq" if own_solver(self.solver) == "dq" else "matrix"
 
     @property
     def dt(self) -> float:
@@ -181,7 +203,7 @@ class Controller:
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
         # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
-        self.ik_method: ik.Method = "dq" if config.solver == "wb" else config.solver
+        self.ik_method: ik.Method = config.ik_solver
         if config.solver == "wb":
             self.wholebody = wholebody.WholeBody(
                 self.q,
@@ -316,13 +338,21 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            # a slow link (the backend measured replies later than a tick): aim where the target
+            # will be when the command arrives and its effect is read back
+            latency = float(state.extra.get("latency_s", 0.0))
+            lead = min(latency, MAX_LEAD_S) if math.isfinite(latency) and latency > 0.0 else 0.0
             hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                goal = goal + v * lead
                 hand_velocities[chain] = v
+                if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
+                    desired[idx] = [measured[n] for n in nao.joint_names(chain)]
+                    continue
                 if self.wholebody is not None:
                     continue
                 desired[idx] = ik.step(
@@ -526,6 +556,8 @@ class TickEvent:
 
 NAN3 = np.full(3, np.nan)
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
+MAX_LEAD_S = 0.5
+"""At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
 
 
 class FrameFeed(Protocol):
@@ -583,6 +615,13 @@ def _run(
     motion: Motion | None, feed: FrameFeed | None, robot: Robot, config: ControllerConfig, opts: RunOptions
 ) -> RunLog:
     realtime = opts.realtime or not robot.simulated or feed is not None
+    robot_ik = config.solver == ROBOT_SOLVER
+    if robot_ik and not callable(getattr(robot, "set_positions", None)):
+        robot.close()
+        raise InvalidInputError(
+            f"solver {ROBOT_SOLVER!r} needs a robot with its own Cartesian control (--backend naoqi), "
+            f"not {robot.name!r}"
+        )
     dt = config.dt
     if motion is not None:
         times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
@@ -593,6 +632,7 @@ def _run(
     taken_frame: SkeletonFrame | None = None
     end_tick: int | None = None  # the feed's last tick (finished + tail)
     controller: Controller | None = None
+    stop_error: BackendError | None = None
     clearance: list[float] = []
     raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
     rows: dict[str, list[Any]] = {
@@ -641,7 +681,13 @@ def _run(
                 controller.observe(t, controller.retargeter.update(fresh))
             command, info = controller.tick(t, state)
             tick_us = (time.perf_counter_ns() - t0) / 1e3
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
+            angles = dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+            if robot_ik and info.mode != "ease" and info.targets:  # the arms: ALMotion.setPositions
+                for chain in ARM_CHAINS:
+                    for name in nao.joint_names(chain):
+                        del angles[name]
+                robot.set_positions({c: info.targets[c] for c in ARM_CHAINS})  # type: ignore[attr-defined]
+            robot.command(angles)
             if realtime:
                 delay = wall0 + t + dt - time.perf_counter()
                 if delay > 0:
@@ -696,7 +742,9 @@ def _run(
         if controller is None:  # failed while waking up: nothing was commanded
             robot.close()
         else:
-            _stop_safely(robot, controller, opts, realtime, state)
+            stop_error = _stop_safely(robot, controller, opts, realtime, state)
+    if stop_error is not None:  # the run went well, the link was lost while stopping: say it
+        raise stop_error
     commanded = np.array(rows["cmd"])
     measured_arr = np.array(rows["meas"])
     log = RunLog(
@@ -845,12 +893,13 @@ def _record_tick(
 
 def _stop_safely(
     robot: Robot, controller: Controller, opts: RunOptions, realtime: bool, state: RobotState
-) -> None:
+) -> BackendError | None:
     """Bring the robot to the safe posture (bounded time), then close the backend.
 
     On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
     straight to StandInit from single support falls); then every joint eases to StandInit. A
-    lost connection ends this quietly: the backend's own close() handles what it can.
+    lost connection ends the easing: the backend's own close() handles what it can, and the
+    error is returned (:func:`run` raises it when nothing else went wrong first).
     """
     dt = controller.config.dt
     try:
@@ -873,7 +922,8 @@ def _stop_safely(
             if realtime:
                 time.sleep(dt)
             robot.advance(dt)
-    except BackendError:
-        pass  # the connection is gone: the backend's own close() handles the robot
+    except BackendError as exc:
+        return exc  # the connection is gone: the backend's own close() handles the robot
     finally:
         robot.close()
+    return None

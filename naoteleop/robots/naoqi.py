@@ -6,7 +6,9 @@ Only NAOqi's documented API is used:
 
 * ``ALMotion``: ``wakeUp``, ``rest``, ``setAngles(names, angles,
   fractionMaxSpeed)``, ``getAngles(names, useSensors)``, ``getBodyNames("Body")``,
-  ``getLimits("Body")``;
+  ``getLimits("Body")``; with ``--solver naoqi`` also ``setPositions(chain, FRAME_TORSO,
+  [x, y, z, 0, 0, 0], fractionMaxSpeed, 7)`` (:meth:`NaoqiRobot.set_positions`: the robot's own
+  Cartesian control, position only);
 * ``ALMemory``: ``getListData(keys)`` for ``Device/SubDeviceList/InertialSensor/Angle{X,Y}/Sensor/Value``
   [rad] and the eight ``Device/SubDeviceList/{L,R}Foot/FSR/<name>/Sensor/Value`` [kg];
 * ``ALAutonomousLife``: ``getState``, ``setState("disabled")`` (where the service exists), so
@@ -42,13 +44,16 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 from naoteleop import nao
 from naoteleop.errors import BackendError, DependencyMissingError, InvalidInputError, UnknownNameError
 from naoteleop.robots.base import Robot, RobotState
+from naoteleop.robots.naoqi_tls import KnownRobots, PinnedRelay, check_credentials_url, trusted_pin
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +95,13 @@ FSR_KEYS: tuple[str, ...] = tuple(fsr_key(side, s) for side in ("L", "R") for s 
 
 SENSOR_KEYS: tuple[str, ...] = (*INERTIAL_KEYS, *FSR_KEYS)
 
+FRAME_TORSO = 0  # ALMotion's frame constants
+AXIS_MASK_VEL = 7  # x, y and z: position only
+EFFECTORS: tuple[str, ...] = ("Head", "LArm", "RArm", "LLeg", "RLeg", "Torso")
+
 DEFAULT_PORT = {"tcp": 9559, "tcps": 9503}
+LATENCY_WINDOW = 20  # sensor fetches whose round trips give the link's latency
+MAX_PLANNED_LATENCY_S = 0.5  # the controller plans at most this far ahead for a slow link
 QI_SETTLE_S = 0.1  # [s] libqi's asynchronous teardown after Session.close
 
 CHECKLIST = (
@@ -190,6 +201,12 @@ class NaoqiRobot(Robot):
         disable_autonomous_life: set ``ALAutonomousLife`` to ``"disabled"`` before waking up.
         connect_timeout_s: how long to try to connect [s].
         reply_timeout_s: a call or fetch with no reply for this long means the link is lost [s].
+        trust_fingerprint: ``SHA256:..`` of the certificate a ``tcps`` robot must present on first
+            contact (then pinned; see :mod:`naoteleop.robots.naoqi_tls`).
+        known_robots: the pin file (default ``$NAOTELEOP_KNOWN_ROBOTS`` or
+            ``~/.config/naoteleop/known_robots``).
+        confirm: asked (with the fingerprint) whether to trust a robot met for the first time;
+            ``None``: only ``trust_fingerprint`` can.
         posture_timeout_s: how long ``wakeUp``, ``goToPosture`` and ``rest`` may take [s].
 
     Raises:
@@ -213,6 +230,9 @@ class NaoqiRobot(Robot):
         connect_timeout_s: float = 5.0,
         reply_timeout_s: float = 2.0,
         posture_timeout_s: float = 30.0,
+        trust_fingerprint: str | None = None,
+        known_robots: str | Path | None = None,
+        confirm: Callable[[str], bool] | None = None,
     ) -> None:
         if not (0.0 < fraction_max_speed <= 1.0):
             raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
@@ -228,10 +248,17 @@ class NaoqiRobot(Robot):
         """How many commands were merged into a later ``setAngles`` because one was in flight."""
         self.sent_count = 0
         """How many ``setAngles`` calls were sent."""
+        self.positions_sent_count = 0
+        """How many ``setPositions`` calls were sent."""
 
         self._qi = _import_qi()
         self._lock = threading.Lock()
         self._lost_reason: str | None = None
+        self._lost_reported = False  # the lost link was already said in an error
+        self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self._tick_s: float | None = None
+        self._last_round_trip: float | None = None
+        self._slow_reported = False
         self._closed = False
         self._awake = False  # True once wake_up() prepared the robot (even if it was awake before)
         self._warned_clip: set[str] = set()
@@ -239,12 +266,31 @@ class NaoqiRobot(Robot):
         self._pending_fraction = self.fraction_max_speed
         self._command_future: Any = None
         self._command_sent_at = 0.0
+        self._pending_positions: dict[str, list[float]] = {}
+        self._positions_fraction = self.fraction_max_speed
+        self._position_futures: list[Any] = []
+        self._positions_sent_at = 0.0
         self._state_futures: tuple[Any, Any] | None = None
         self._state_sent_at = 0.0
         self._next_tick: float | None = None
         self._limits = {n: (nao.JOINTS[n].lower, nao.JOINTS[n].upper) for n in NAOQI_BODY_NAMES}
 
-        self._session = self._connect(self.url, user, token, connect_timeout_s)
+        check_credentials_url(self.url, user, token)
+        self._relay: PinnedRelay | None = None
+        connect_url = self.url
+        if self.url.startswith("tcps://"):  # libqi speaks to a local relay through a pinned TLS link
+            parts = urlsplit(self.url)
+            host, port = str(parts.hostname), int(parts.port or DEFAULT_PORT["tcps"])
+            known = KnownRobots(Path(known_robots) if known_robots is not None else None)
+            pin = trusted_pin(host, port, trust_fingerprint, known, confirm)
+            self._relay = PinnedRelay(host, port, pin)
+            connect_url = self._relay.url
+        try:
+            self._session = self._connect(connect_url, user, token, connect_timeout_s)
+        except BaseException:
+            if self._relay is not None:
+                self._relay.close()
+            raise
         try:
             self._motion = self._service("ALMotion", required=True)
             self._memory = self._service("ALMemory", required=True)
@@ -262,11 +308,12 @@ class NaoqiRobot(Robot):
     # --- connection ---------------------------------------------------------------------------
 
     def _connect(self, url: str, user: str | None, token: str | None, timeout_s: float) -> Any:
+        """A qi session connected to ``url`` (the robot, or the local TLS relay to it)."""
         session = self._qi.Session()
         if user is not None or token is not None:
             if not hasattr(session, "setClientAuthenticatorFactory"):
                 raise BackendError(
-                    f"cannot log in to NAOqi at {url}: this qi package has no "
+                    f"cannot log in to NAOqi at {self.url}: this qi package has no "
                     "Session.setClientAuthenticatorFactory (needed for user/token on NAOqi 2.9); "
                     "install a newer qi (pip install -U qi)"
                 )
@@ -276,14 +323,14 @@ class NaoqiRobot(Robot):
             if future.isCancelable():
                 future.cancel()
             session.close()
-            raise BackendError(f"no answer from NAOqi at {url} within {timeout_s:g} s: {CHECKLIST}")
+            raise BackendError(f"no answer from NAOqi at {self.url} within {timeout_s:g} s: {CHECKLIST}")
         if future.hasError():
             error = _first_line(future.error())
             session.close()
             hint = ""
-            if url.startswith("tcps://") and user is None:
+            if self.url.startswith("tcps://") and user is None:
                 hint = " (tcps needs user and token)"
-            raise BackendError(f"cannot connect to NAOqi at {url}: {error}{hint}; {CHECKLIST}")
+            raise BackendError(f"cannot connect to NAOqi at {self.url}: {error}{hint}; {CHECKLIST}")
         return session
 
     def _service(self, name: str, required: bool) -> Any:
@@ -324,8 +371,17 @@ class NaoqiRobot(Robot):
                 self._lost_reason = str(reason) or "disconnected"
 
     def _lost_error(self, detail: str | None = None) -> BackendError:
+        """The one-line error of a lost link; from now on the link counts as lost (close() then
+        does not wait for a robot that does not answer)."""
         reason = detail or self._lost_reason or "disconnected"
-        return BackendError(f"lost connection to NAOqi at {self.url} ({reason})")
+        with self._lock:
+            if self._lost_reason is None:
+                self._lost_reason = reason
+        self._lost_reported = True
+        return BackendError(
+            f"lost connection to NAOqi at {self.url} ({reason}); the robot keeps its last posture "
+            "(it could not be rested from here)"
+        )
 
     def _check_link(self) -> None:
         if self._closed:
@@ -354,10 +410,21 @@ class NaoqiRobot(Robot):
     # --- state --------------------------------------------------------------------------------
 
     def _launch_state_fetch(self) -> tuple[Any, Any]:
-        return (
+        futures = (
             self._motion.getAngles(list(NAOQI_BODY_NAMES), True, _async=True),
             self._memory.getListData(list(SENSOR_KEYS), _async=True),
         )
+        sent = time.monotonic()
+        done: list[float] = []
+
+        def on_reply(_future: Any) -> None:  # in a libqi thread: the reply's arrival time
+            done.append(time.monotonic())
+            if len(done) == len(futures):
+                self._last_round_trip = max(done) - sent
+
+        for future in futures:
+            future.addCallback(on_reply)
+        return futures
 
     def _harvest(self, futures: tuple[Any, Any]) -> tuple[list[float], list[float]]:
         angles_f, sensors_f = futures
@@ -395,6 +462,9 @@ class NaoqiRobot(Robot):
                 values = self._harvest(self._state_futures)
                 self._angles, self._sensors = values
                 self._state_time = now
+                if self._last_round_trip is not None:
+                    self._measure_latency(self._last_round_trip)
+                    self._last_round_trip = None
                 self._state_futures = None
             elif now - self._state_sent_at > self.reply_timeout_s:
                 raise self._lost_error(f"no sensor reply for {self.reply_timeout_s:g} s")
@@ -405,6 +475,34 @@ class NaoqiRobot(Robot):
                 raise self._failure("reading the sensors", exc) from None
             self._state_sent_at = now
         self._flush()
+        self._flush_positions()
+
+    def _measure_latency(self, round_trip_s: float) -> None:
+        """Keep the last replies' round trips; a link slower than a tick is reported once."""
+        self._latencies.append(round_trip_s)
+        tick = self._tick_s
+        if self._slow_reported or tick is None or len(self._latencies) < LATENCY_WINDOW // 2:
+            return
+        latency = self.latency_s
+        if latency > tick:
+            self._slow_reported = True
+            log.warning(
+                "slow link to NAOqi at %s: replies take %.0f ms, more than a tick (%.0f ms); the "
+                "controller now plans %.0f ms ahead",
+                self.url, 1e3 * latency, 1e3 * tick, 1e3 * min(latency, MAX_PLANNED_LATENCY_S),
+            )  # fmt: skip
+
+    @property
+    def latency_s(self) -> float:
+        """The median round trip of the last :data:`LATENCY_WINDOW` sensor fetches [s] (0 before any)."""
+        if not self._latencies:
+            return 0.0
+        return float(sorted(self._latencies)[len(self._latencies) // 2])
+
+    @property
+    def slow_link(self) -> bool:
+        """True once the link was found slower than a tick (and reported)."""
+        return self._slow_reported
 
     def read(self) -> RobotState:
         """The latest state fetched in the background (never waits for the network).
@@ -430,6 +528,7 @@ class NaoqiRobot(Robot):
                 "age_s": now - self._state_time,
                 "clipped_count": float(self.clipped_count),
                 "coalesced_count": float(self.coalesced_count),
+                "latency_s": self.latency_s if self._slow_reported else 0.0,
             },
         )
 
@@ -457,7 +556,8 @@ class NaoqiRobot(Robot):
         The first command calls :meth:`wake_up` unless it was called already (that call
         blocks for the wake-up and the start posture). Non-finite values are
         refused (:class:`InvalidInputError`, nothing is sent); out-of-limit values are clipped.
-        The speed fraction sent is ``min(fraction_max_speed, self.fraction_max_speed)``.
+        The speed fraction sent is ``min(fraction_max_speed, self.fraction_max_speed)``. An unsent
+        :meth:`set_positions` target of a chain named here is dropped (the latest command wins).
         """
         self._check_link()
         if not (0.0 < fraction_max_speed <= 1.0):
@@ -475,6 +575,9 @@ class NaoqiRobot(Robot):
             return
         if not self._awake:
             self.wake_up()
+        for effector in list(self._pending_positions):  # joint targets supersede a chain's unsent position
+            if any(name in checked for name in NAOQI_CHAINS.get(effector, ())):
+                del self._pending_positions[effector]
         self._pending.update(checked)
         self._pending_fraction = min(float(fraction_max_speed), self.fraction_max_speed)
         self._flush()
@@ -503,18 +606,85 @@ class NaoqiRobot(Robot):
         self._command_sent_at = time.monotonic()
         self.sent_count += 1
 
+    def set_positions(self, targets: Mapping[str, Sequence[float]], fraction_max_speed: float = 1.0) -> None:
+        """Send effector position targets {effector: (x, y, z) in FRAME_TORSO [m]} to the robot's
+        own Cartesian control without waiting: one ``ALMotion.setPositions(effector, FRAME_TORSO,
+        [x, y, z, 0, 0, 0], fractionMaxSpeed, 7)`` each (position only; a new target interrupts
+        the previous one, as NAOqi does). While calls are in flight, later targets are merged
+        (the latest of each effector wins), and unsent joint targets of the effector's chain are
+        dropped. ``fractionMaxSpeed`` is capped as for :meth:`command`.
+        """
+        self._check_link()
+        if not (0.0 < fraction_max_speed <= 1.0):
+            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        checked: dict[str, list[float]] = {}
+        for effector, xyz in targets.items():
+            if effector not in EFFECTORS:
+                raise UnknownNameError("effector", str(effector), EFFECTORS)
+            values = [float(v) for v in xyz]
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise InvalidInputError(f"position target of {effector} is not 3 finite numbers: {values}")
+            checked[effector] = values
+        if not checked:
+            return
+        if not self._awake:
+            self.wake_up()
+        for effector in checked:  # a Cartesian target supersedes unsent joint targets of its chain
+            for name in NAOQI_CHAINS.get(effector, ()):
+                self._pending.pop(name, None)
+        self._pending_positions.update(checked)
+        self._positions_fraction = min(float(fraction_max_speed), self.fraction_max_speed)
+        self._flush_positions()
+
+    def _flush_positions(self) -> None:
+        if self._position_futures:
+            if not all(f.isFinished() for f in self._position_futures):
+                if self._pending_positions:
+                    self.coalesced_count += 1
+                if time.monotonic() - self._positions_sent_at > self.reply_timeout_s:
+                    raise self._lost_error(f"setPositions unanswered for {self.reply_timeout_s:g} s")
+                return
+            futures, self._position_futures = self._position_futures, []
+            for future in futures:
+                if future.hasError():
+                    raise self._failure("ALMotion.setPositions", future.error())
+        if not self._pending_positions:
+            return
+        pending, self._pending_positions = self._pending_positions, {}
+        try:
+            for effector, (x, y, z) in pending.items():
+                self._position_futures.append(
+                    self._motion.setPositions(
+                        effector,
+                        FRAME_TORSO,
+                        [x, y, z, 0.0, 0.0, 0.0],
+                        self._positions_fraction,
+                        AXIS_MASK_VEL,
+                        _async=True,
+                    )
+                )
+        except RuntimeError as exc:
+            raise self._failure("ALMotion.setPositions", exc) from None
+        self._positions_sent_at = time.monotonic()
+        self.positions_sent_count += len(pending)
+
     def _drain_commands(self) -> None:
-        """Drop unsent targets and wait (bounded) for the call in flight."""
+        """Drop unsent targets and wait (bounded) for the calls in flight."""
         self._pending = {}
+        self._pending_positions = {}
         future, self._command_future = self._command_future, None
-        if future is not None:
-            _wait(future, self.reply_timeout_s)
+        futures, self._position_futures = self._position_futures, []
+        for f in [future, *futures]:
+            if f is not None:
+                _wait(f, self.reply_timeout_s)
 
     def advance(self, dt: float) -> None:
         """Wait until the next tick, ``dt`` [s] after the previous one, on the monotonic clock
         (restarting the schedule when more than a tick behind)."""
         if not (dt >= 0.0 and math.isfinite(dt)):
             raise InvalidInputError(f"dt must be a finite number of seconds >= 0, got {dt}")
+        if dt > 0.0:
+            self._tick_s = dt
         self._poll()
         now = time.monotonic()
         target = now + dt if self._next_tick is None else self._next_tick + dt
@@ -568,10 +738,33 @@ class NaoqiRobot(Robot):
         self._state_time = time.monotonic()
         self._awake = True
 
+    def flush(self) -> None:
+        """Send what is still pending (coalesced joint and Cartesian targets) and wait until NAOqi
+        acknowledges it; raises :class:`BackendError` if it does not within ``reply_timeout_s``."""
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            self._check_link()
+            in_flight = [f for f in (self._command_future, *self._position_futures) if f is not None]
+            if not in_flight and not self._pending and not self._pending_positions:
+                return
+            if time.monotonic() > deadline:
+                raise self._lost_error(
+                    f"the last command was not acknowledged within {self.reply_timeout_s:g} s"
+                )
+            for f in in_flight:
+                _wait(f, max(deadline - time.monotonic(), 0.0))
+            self._flush()
+            self._flush_positions()
+
     def rest(self) -> None:
-        """Stop commanding and call ``ALMotion.rest()`` (Crouch, then motors off). Blocks until done."""
+        """Send the last command and wait for its acknowledgement (the safe posture the controller
+        eased to), then ``ALMotion.rest()`` (Crouch, then motors off). Blocks until done."""
         self._check_link()
-        self._drain_commands()
+        try:
+            self.flush()
+        except BackendError:
+            self._drain_commands()
+            raise
         self._call(self._motion.rest, "ALMotion.rest", timeout_s=self.posture_timeout_s)
         self._awake = False
 
@@ -582,13 +775,15 @@ class NaoqiRobot(Robot):
         target, as NAOqi does when a client goes away)."""
         if self._closed:
             return
+        said = self._lost_reported  # a lost link already said in an error is not said again
         try:
             if self._lost_reason is None and self._session.isConnected():
                 self.rest()
-            else:
+            elif not said:
                 log.warning("connection to NAOqi at %s is lost: the robot could not be rested", self.url)
         except BackendError as exc:
-            log.warning("could not rest the robot at %s: %s", self.url, exc)
+            if not said:
+                log.warning("could not rest the robot at %s: %s", self.url, exc)
         finally:
             self._closed = True
             self._pending = {}
@@ -601,6 +796,8 @@ class NaoqiRobot(Robot):
             # drop the libqi objects now and let libqi finish its asynchronous teardown: objects
             # left until interpreter exit can abort it ("terminate called without an active exception")
             self._motion = self._memory = self._posture = self._life = self._session = None
+            if self._relay is not None:
+                self._relay.close()
             gc.collect()
             time.sleep(QI_SETTLE_S)
 
