@@ -23,7 +23,7 @@ EXPERIMENTS_HELP = (
     "run through the whole pipeline: right-arm-raise, left-arm-raise, both-arms, ..."
 )
 DEMO_MOTIONS: tuple[str, ...] = ("right-arm-raise", "both-arms", "left-leg-raise")
-SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb")  # naoteleop.controller.SOLVERS (not imported here)
+SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb", "naoqi")  # naoteleop.controller.SOLVERS (not imported)
 DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq", "wb")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
@@ -71,7 +71,8 @@ def _add_common_run_options(
         "--solver",
         default="dq",
         choices=SOLVERS,
-        help="the seed's per-limb IK dq or matrix (with the static balance), or the whole-body QP wb "
+        help="the seed's per-limb IK dq or matrix (with the static balance), the whole-body QP wb, or "
+        "naoqi: the robot's own Cartesian control, ALMotion.setPositions, with --backend naoqi only "
         "(default: dq)",
     )
     p.add_argument(
@@ -99,6 +100,11 @@ def _add_view_option(p: argparse.ArgumentParser) -> None:
         metavar="[HOST:]PORT",
         help="serve a live 3-D view of the run at http://127.0.0.1:PORT (another host only when "
         "named; needs naoteleop[view])",
+    )
+    p.add_argument(
+        "--view-wait",
+        action="store_true",
+        help="with --view: start the run once a browser shows the page",
     )
 
 
@@ -131,9 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--source",
         required=True,
-        metavar="PATH|synthetic:NAME",
-        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder) or synthetic:NAME "
-        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand)",
+        metavar="PATH|synthetic:NAME|camera:N",
+        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder), synthetic:NAME "
+        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand), "
+        "camera:N (a webcam, live) or a video file / image folder (MediaPipe Pose)",
     )
     _add_common_run_options(p_run)
     _add_controller_options(p_run)
@@ -144,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BAG_DIR",
         help="record a ROS 2 bag: a new folder holding BAG_DIR.mcap and metadata.yaml",
     )
+    _add_camera_options(p_run)
 
     p_replay = sub.add_parser(
         "replay",
@@ -199,6 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
     p_export.add_argument(
+        "--lead-in",
+        type=_non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="hold the first frame S seconds first (the robot takes the first posture; default 0)",
+    )
+    p_export.add_argument(
         "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
     )
     p_export.add_argument(
@@ -226,6 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a --listen address other than loopback (the virtual NAO is then reachable "
         "from other machines)",
     )
+    p_virtual.add_argument(
+        "--call-log",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="when stopping, write every call received to FILE (JSON lines: method, arguments, time)",
+    )
     return parser
 
 
@@ -249,6 +271,13 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--user", default=None, help="NAOqi 2.9 user (tcps:// only)")
     p.add_argument("--token", default=None, help="NAOqi 2.9 token or password (tcps:// only)")
     p.add_argument(
+        "--trust-fingerprint",
+        default=None,
+        metavar="SHA256:..",
+        help="trust a tcps:// robot met for the first time if its certificate has this fingerprint "
+        "(then pinned in ~/.config/naoteleop/known_robots, like SSH's known_hosts)",
+    )
+    p.add_argument(
         "--max-speed",
         type=_fraction,
         default=0.3,
@@ -256,6 +285,21 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
         help="cap on NAOqi's fractionMaxSpeed, in (0, 1] (default: 0.3)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_camera_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera sources (camera:N, a video file, an image folder)")
+    g.add_argument(
+        "--preview", action="store_true", help="show the images with the landmarks (needs a display)"
+    )
+    g.add_argument(
+        "--min-visibility",
+        type=_fraction,
+        default=None,
+        metavar="V",
+        help="a landmark counts when MediaPipe's visibility is at least V (default: 0.5)",
+    )
+    g.add_argument("--mirror-image", action="store_true", help="the images are mirrored (a selfie view)")
 
 
 def _progress_printer(label: str, enabled: bool) -> Callable[[int, int], None] | None:
@@ -293,17 +337,40 @@ def _controller_config(args: argparse.Namespace) -> Any:
     )
 
 
+def _check_solver_backend(args: argparse.Namespace) -> None:
+    """``--solver naoqi`` is the robot's own IK: only a NAOqi robot has it."""
+    if getattr(args, "solver", None) == "naoqi" and getattr(args, "backend", None) != "naoqi":
+        raise InvalidInputError(
+            f"--solver naoqi needs --backend naoqi (the robot's own ALMotion.setPositions), "
+            f"not --backend {args.backend}; use --solver matrix or dq there"
+        )
+
+
+def _confirm_fingerprint(presented: str) -> bool:
+    """Ask on an interactive terminal whether to trust a robot's certificate (SSH-style)."""
+    if not (sys.stdin.isatty() and sys.stderr.isatty()):
+        return False
+    sys.stderr.write(
+        f"The robot presents a certificate with fingerprint\n  {presented}\nCompare it with the one "
+        "the robot shows. Trust it and remember it? [y/N] "
+    )
+    sys.stderr.flush()
+    return sys.stdin.readline().strip().lower() in ("y", "yes")
+
+
 def _robot(args: argparse.Namespace) -> Any:
     from naoteleop.robots.base import make_robot
 
+    _check_solver_backend(args)
     if args.backend == "naoqi":
         if not args.url:
             raise InvalidInputError(
                 "--backend naoqi needs --url tcp://HOST:PORT (NAO's default port is 9559)"
             )
         return make_robot(
-            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed
-        )
+            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed,
+            trust_fingerprint=getattr(args, "trust_fingerprint", None), confirm=_confirm_fingerprint,
+        )  # fmt: skip
     return make_robot(args.backend)
 
 
@@ -322,6 +389,8 @@ def _live_view(args: argparse.Namespace, label: str) -> Any:
         live = LiveView(host, port, label=label)
         args.live_view = live
         where = "" if view.is_loopback(host) else " (reachable from other machines)"
+        if not getattr(args, "realtime", False) and getattr(args, "backend", "") != "naoqi":
+            where += " (not --realtime: the simulation runs as fast as it can)"
         print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
     return live
 
@@ -351,6 +420,10 @@ def teleoperate(
     viewed = Recorder(robot)
     if live is not None:
         live.attach(robot, label)
+        if getattr(args, "view_wait", False) and not getattr(args, "view_waited", False):
+            print(f"view: waiting for a browser at {live.url}", file=sys.stderr, flush=True)
+            live.wait_for_browser()
+            args.view_waited = True
     try:
         options = controller.RunOptions(
             realtime=args.realtime,
@@ -376,12 +449,43 @@ def _print_run(label: str, metrics: Mapping[str, Any], out: Path) -> None:
     print(f"report: {out / 'index.html'}")
 
 
-def _run_run(args: argparse.Namespace) -> int:
-    from naoteleop import sources
+def _camera_source(args: argparse.Namespace) -> Any:
+    """A camera spec's source: a live :class:`CameraFeed` for ``camera:N`` (and for a video or
+    folder with --realtime), else the recorded clip as a Motion."""
+    from naoteleop.sources import camera
 
-    motion = sources.open_source(args.source)
+    defaults = camera.CameraOptions()
+    options = camera.CameraOptions(
+        min_visibility=defaults.min_visibility if args.min_visibility is None else args.min_visibility,
+        mirror_image=args.mirror_image,
+    )
+    live = str(args.source).startswith("camera:") or args.realtime
+    if not live:
+        if args.preview:
+            raise InvalidInputError("--preview shows a live run: add --realtime for a video or folder")
+        return camera.load_camera(args.source, options)
+    on_frame = None
+    if args.preview:
+        from naoteleop.sources.camera.preview import Preview
+
+        on_frame = Preview(str(args.source)).show
+    return camera.CameraFeed(args.source, options, on_frame=on_frame)
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
+    from naoteleop import sources
+    from naoteleop.sources.camera.capture import is_camera_spec
+
     spec = str(args.source)
-    label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
+    camera_spec = is_camera_spec(spec)
+    if not camera_spec and (args.preview or args.min_visibility is not None or args.mirror_image):
+        raise InvalidInputError("--preview, --min-visibility and --mirror-image are for camera sources")
+    motion = _camera_source(args) if camera_spec else sources.open_source(args.source)
+    if spec.startswith("camera:"):
+        label = spec.replace(":", "")
+    else:
+        label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
     out = args.out if args.out is not None else Path("out") / f"{label}-{args.solver}"
     metrics = teleoperate(motion, args, out, label, record=args.record).metrics
     _print_run(label, metrics, out)
@@ -391,6 +495,7 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import sources
 
     # one reader for every bag (naoteleop's own, cut short by a killed run or not, and any other
@@ -417,7 +522,7 @@ def _run_demo(args: argparse.Namespace) -> int:
             solver=solver, gain=None, damping=None, preset=preset_name, rate=100.0, realtime=False,
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
             max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
-            live_view=getattr(args, "live_view", None),
+            live_view=getattr(args, "live_view", None), view_wait=args.view_wait and i == 1,
         )  # fmt: skip
         log = teleoperate(
             sources.synthetic(motion_name), run_args, args.out / name, name, record=args.out / name / "bag"
@@ -457,6 +562,9 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
+    import numpy as np
+
     from naoteleop import experiments, report, sources
 
     if args.view is not None and args.name in experiments.EXPERIMENTS:
@@ -483,8 +591,10 @@ def _run_experiment(args: argparse.Namespace) -> int:
         gain=args.gain,
         damping=args.damping,
     )
+    with np.load(out / "timeseries.npz") as series:
+        index = report.write_experiment_report(args.name, metrics, dict(series), out)
     print(report.format_table([(args.name, metrics)]))
-    print(f"metrics: {out / 'metrics.json'}")
+    print(f"report: {index}")
     return 0
 
 
@@ -496,7 +606,7 @@ def _run_view(args: argparse.Namespace) -> int:
     host, port = view.parse_address(args.serve)
     snapshots, meta = capture.load(args.path)
     label = str(meta.get("title") or args.path.name)
-    player = Player(snapshots, label, host, port, start_s=args.start)
+    player = Player(snapshots, label, host, port, start_s=args.start, geoms=meta.get("geoms"))
     where = "" if view.is_loopback(host) else " (reachable from other machines)"
     print(
         f"view: {player.url}{where} ({len(snapshots)} frames, {snapshots[-1].t:.1f} s); Ctrl-C stops",
@@ -518,7 +628,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
     out = Path(args.bag_out)
     if out.exists():
         raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
-    motion = sources.open_source(args.source)
+    from naoteleop.ros.tools import with_lead_in
+
+    motion = with_lead_in(sources.open_source(args.source), args.lead_in)
     out.parent.mkdir(parents=True, exist_ok=True)
     distance, height = args.camera_distance, args.camera_height
     write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)
@@ -529,7 +641,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
-    virtual_nao.serve(listen=args.listen, physics=args.physics, allow_remote=args.allow_remote)
+    virtual_nao.serve(
+        listen=args.listen, physics=args.physics, allow_remote=args.allow_remote, call_log=args.call_log
+    )
     return 0
 
 
@@ -545,8 +659,18 @@ COMMANDS = {
 
 
 def _is_bag(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
     text = str(source)
-    return not text.startswith("synthetic:") and (text.endswith((".bag", ".mcap")) or Path(text).is_dir())
+    if text.startswith("synthetic:") or is_camera_spec(text):
+        return False
+    return text.endswith((".bag", ".mcap")) or Path(text).is_dir()
+
+
+def _is_camera(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
+    return is_camera_spec(str(source))
 
 
 def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
@@ -566,6 +690,8 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("report", f"naoteleop {args.command}'s report (plots)"))
     if args.command == "replay" or (args.command == "run" and _is_bag(args.source)):
         needs.append(("bag", "reading a ROS bag"))
+    if args.command == "run" and _is_camera(args.source):
+        needs.append(("camera", "a camera source (MediaPipe Pose)"))
     if getattr(args, "record", None) is not None:
         needs.append(("bag", "--record"))
     if getattr(args, "view", None) is not None or args.command == "view":

@@ -32,11 +32,12 @@ k = 0.01 m, the smallest damping that keeps steps near the stretched-arm singula
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -46,16 +47,21 @@ from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.runlog import RunLog
-from naoteleop.skeleton import Motion
+from naoteleop.skeleton import Motion, SkeletonFrame
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
-Solver = Literal["dq", "matrix", "wb"]
-SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb")
+ROBOT_SOLVER: Literal["naoqi"] = "naoqi"
+"""The solver that leaves the arms' IK to the robot (``ALMotion.setPositions``); naoteleop's own
+matrix IK then serves where the controller still needs one (the ready posture, the legs)."""
+
+Solver = Literal["dq", "matrix", "wb", "naoqi"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb", ROBOT_SOLVER)
 """The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
-legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
+legs), the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem), and
+``naoqi``, the robot's own Cartesian control for the arms (with the static balance on the legs)."""
 
 PRESETS: dict[str, dict[str, tuple[float, float]]] = {
     # name: {solver: (gain K [1/s], damping k [m])}; wb's damping is its QP's own (not k)
@@ -74,9 +80,16 @@ def check_solver(solver: str) -> None:
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
 
+def own_solver(solver: str) -> str:
+    """The IK method (or preset entry) naoteleop itself uses for ``solver``: ``"matrix"`` for the
+    robot's own IK, the solver itself otherwise."""
+    return "matrix" if solver == ROBOT_SOLVER else solver
+
+
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
     check_solver(solver)
+    solver = own_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
     return PRESETS[name][solver]
@@ -87,7 +100,9 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"``, ``"matrix"`` or ``"wb"`` (see :data:`SOLVERS`).
+        solver: ``"dq"``, ``"matrix"``, ``"wb"`` (see :data:`SOLVERS`) or ``"naoqi"`` (the arms'
+            targets go to the robot's own Cartesian control, a backend with ``set_positions``;
+            the legs keep the balance).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
@@ -126,6 +141,14 @@ class ControllerConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"controller option {name} must be >= 0, got {value}")
+
+    @property
+    def ik_solver(self) -> ik.Method:
+        """The per-limb IK method naoteleop runs where it needs one (the ready posture, the legs,
+        the balance): ``"matrix"`` for ``naoqi`` (:func:`own_solver`), ``"dq"`` for ``wb``."""
+        if self.solver == "wb":
+            return "dq"
+        return "dq" if own_solver(self.solver) == "dq" else "matrix"
 
     @property
     def dt(self) -> float:
@@ -180,7 +203,7 @@ class Controller:
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
         # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
-        self.ik_method: ik.Method = "dq" if config.solver == "wb" else config.solver
+        self.ik_method: ik.Method = config.ik_solver
         if config.solver == "wb":
             self.wholebody = wholebody.WholeBody(
                 self.q,
@@ -315,13 +338,21 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            # a slow link (the backend measured replies later than a tick): aim where the target
+            # will be when the command arrives and its effect is read back
+            latency = float(state.extra.get("latency_s", 0.0))
+            lead = min(latency, MAX_LEAD_S) if math.isfinite(latency) and latency > 0.0 else 0.0
             hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                goal = goal + v * lead
                 hand_velocities[chain] = v
+                if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
+                    desired[idx] = [measured[n] for n in nao.joint_names(chain)]
+                    continue
                 if self.wholebody is not None:
                     continue
                 desired[idx] = ik.step(
@@ -507,7 +538,9 @@ class TickEvent:
         t: run time [s]; tick_us: the tick's compute time [us].
         controller, info, state: the controller, what the tick decided, the state read after it.
         measured: (J,) measured angles, :data:`JOINT_NAMES` order [rad].
-        motion, frame_index: the clip and the index of the freshest frame not later than ``t``.
+        motion, frame_index: the clip and the index of the freshest frame not later than ``t``;
+            for a live :class:`FrameFeed`, None and the feed's sequence number.
+        skeleton: the freshest skeleton frame taken (a live feed's; None for a clip: see motion).
     """
 
     t: float
@@ -516,28 +549,90 @@ class TickEvent:
     info: TickInfo
     state: RobotState
     measured: FloatArray
-    motion: Motion
+    motion: Motion | None
     frame_index: int
+    skeleton: SkeletonFrame | None = None
 
 
 NAN3 = np.full(3, np.nan)
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
+MAX_LEAD_S = 0.5
+"""At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
 
 
-def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
+class FrameFeed(Protocol):
+    """A live skeleton source for :func:`run` (a camera, ...): frames arrive on their own clock,
+    and each tick takes the freshest one (the run keeps to the wall clock).
+
+    Attributes:
+        source: what it reads (``"camera:0"``, a file), for the run's metadata.
+    """
+
+    source: str
+
+    def start(self) -> None:
+        """Open the device and start producing frames (raises a NaoTeleopError if it cannot)."""
+
+    def latest(self) -> tuple[int, SkeletonFrame] | None:
+        """The freshest frame and its sequence number (increasing by one per frame produced), or
+        None before the first one. Frame times [s] count from the feed's start."""
+
+    def finished(self) -> bool:
+        """True once no frame will come any more (end of a video, a closed device)."""
+
+    def stop(self) -> None:
+        """Stop producing frames and release the device (idempotent)."""
+
+    def stats(self) -> dict[str, Any]:
+        """Counts for the run's metadata (images captured, dropped, ...)."""
+
+
+def run(
+    motion: Motion | FrameFeed, robot: Robot, config: ControllerConfig, options: RunOptions | None = None
+) -> RunLog:
     """Teleoperate ``robot`` with ``motion`` and return the per-tick log (metrics not yet set).
 
-    The frames are fed at their timestamps relative to the first one; each tick takes the freshest
-    frame not later than its time. A backend error stops the run safely and is re-raised.
+    The frames of a :class:`Motion` are fed at their timestamps relative to the first one; each tick
+    takes the freshest frame not later than its time. A :class:`FrameFeed` runs on the wall clock
+    until it is finished (plus ``tail_s``) or Ctrl-C (which ends a live run as the end of a clip
+    does: safely, with a log); each tick takes its freshest frame. Frames
+    that no tick took count as ``dropped_frames``. A backend error stops the run safely and is
+    re-raised.
     """
     opts = options or RunOptions()
-    if len(motion) == 0:
-        raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
-    realtime = opts.realtime or not robot.simulated
+    if isinstance(motion, Motion):
+        if len(motion) == 0:
+            raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
+        return _run(motion, None, robot, config, opts)
+    motion.start()
+    try:
+        return _run(None, motion, robot, config, opts)
+    finally:
+        motion.stop()
+
+
+def _run(
+    motion: Motion | None, feed: FrameFeed | None, robot: Robot, config: ControllerConfig, opts: RunOptions
+) -> RunLog:
+    realtime = opts.realtime or not robot.simulated or feed is not None
+    robot_ik = config.solver == ROBOT_SOLVER
+    if robot_ik and not callable(getattr(robot, "set_positions", None)):
+        robot.close()
+        raise InvalidInputError(
+            f"solver {ROBOT_SOLVER!r} needs a robot with its own Cartesian control (--backend naoqi), "
+            f"not {robot.name!r}"
+        )
     dt = config.dt
-    times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
-    n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
+    if motion is not None:
+        times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
+        n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
+    else:
+        times, n_ticks = np.zeros(0), 0
+    seq = -1  # the feed's last frame taken
+    taken_frame: SkeletonFrame | None = None
+    end_tick: int | None = None  # the feed's last tick (finished + tail)
     controller: Controller | None = None
+    stop_error: BackendError | None = None
     clearance: list[float] = []
     raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
     rows: dict[str, list[Any]] = {
@@ -553,26 +648,55 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.has_imu)
-        state = _get_ready(robot, controller, motion, opts, realtime, state)
+        state = _get_ready(
+            robot, controller, _first_frames(motion, feed, opts.ready_s), opts, realtime, state
+        )
         wall0 = time.perf_counter()
-        for k in range(n_ticks):
+        for k in itertools.count():
+            if motion is not None and k >= n_ticks:
+                break
             t = k * dt
             t0 = time.perf_counter_ns()
-            # the freshest frame not later than t; older ones are dropped
-            last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
-            new_frame = last >= next_frame
-            if new_frame:
-                stats["dropped_frames"] += last - next_frame
-                target_frame = controller.retargeter.update(motion.frame(last))
-                controller.observe(t, target_frame)
-                next_frame = last + 1
+            fresh: SkeletonFrame | None = None
+            if motion is not None:  # the freshest frame not later than t; older ones are dropped
+                last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
+                if last >= next_frame:
+                    stats["dropped_frames"] += last - next_frame
+                    fresh = motion.frame(last)
+                    next_frame = last + 1
+            elif feed is not None:
+                try:
+                    taken = feed.latest()
+                except KeyboardInterrupt:
+                    break  # Ctrl-C ends a live run like the end of a clip
+                if taken is not None and taken[0] > seq:
+                    stats["dropped_frames"] += taken[0] - seq - 1 if seq >= 0 else 0
+                    seq, fresh = taken
+                    taken_frame = fresh
+                if end_tick is None and feed.finished():
+                    end_tick = k + int(opts.tail_s / dt)
+                if end_tick is not None and k >= end_tick:
+                    break
+            if fresh is not None:
+                controller.observe(t, controller.retargeter.update(fresh))
             command, info = controller.tick(t, state)
             tick_us = (time.perf_counter_ns() - t0) / 1e3
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
+            angles = dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+            if robot_ik and info.mode != "ease" and info.targets:  # the arms: ALMotion.setPositions
+                for chain in ARM_CHAINS:
+                    for name in nao.joint_names(chain):
+                        del angles[name]
+                robot.set_positions({c: info.targets[c] for c in ARM_CHAINS})  # type: ignore[attr-defined]
+            robot.command(angles)
             if realtime:
                 delay = wall0 + t + dt - time.perf_counter()
                 if delay > 0:
-                    time.sleep(delay)
+                    try:
+                        time.sleep(delay)
+                    except KeyboardInterrupt:
+                        if feed is None:
+                            raise
+                        break  # Ctrl-C (mostly lands here) ends a live run like the end of a clip
             robot.advance(dt)
             state = robot.read()
             stats["lost_ticks"] += info.mode != "track"
@@ -601,10 +725,15 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
                         float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
                     )
             if opts.on_tick is not None:
-                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, last))
+                index, latest = (last, None) if motion is not None else (seq, taken_frame)
+                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, index, latest))
             if opts.recorder is not None:
-                _record_tick(opts.recorder, t, motion, last if new_frame else None, info, command, measured)
-            if opts.progress is not None and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1):
+                _record_tick(opts.recorder, t, motion, fresh, info, command, measured)
+            if (
+                opts.progress is not None
+                and motion is not None
+                and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1)
+            ):  # a live feed has no end to show progress toward
                 last_progress = time.perf_counter()
                 opts.progress(k + 1, n_ticks)
             if stats["fell"] and robot.simulated:
@@ -613,7 +742,9 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         if controller is None:  # failed while waking up: nothing was commanded
             robot.close()
         else:
-            _stop_safely(robot, controller, opts, realtime, state)
+            stop_error = _stop_safely(robot, controller, opts, realtime, state)
+    if stop_error is not None:  # the run went well, the link was lost while stopping: say it
+        raise stop_error
     commanded = np.array(rows["cmd"])
     measured_arr = np.array(rows["meas"])
     log = RunLog(
@@ -631,8 +762,10 @@ def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOpti
         tick_us=np.array(rows["tick"]),
     )
     gain, damping = config.gains
+    if feed is not None:
+        stats.update(feed.stats())
     log.meta = {
-        "source": motion.source,
+        "source": motion.source if motion is not None else feed.source if feed is not None else "",
         "backend": robot.name,
         "solver": config.solver,
         "gain": gain,
@@ -685,15 +818,38 @@ def violations(log: RunLog, dt: float) -> dict[str, int]:
     return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
 
 
+def _first_frames(motion: Motion | None, feed: FrameFeed | None, wait_s: float) -> Iterator[SkeletonFrame]:
+    """The frames :func:`_get_ready` may take the start posture from: a motion's first 30; a
+    feed's frames as they come, for at most ``wait_s`` [s] (a person may not be in view yet)."""
+    if motion is not None:
+        yield from (motion.frame(i) for i in range(min(len(motion), 30)))
+        return
+    if feed is None:
+        return
+    seq, deadline = -1, time.perf_counter() + wait_s
+    while time.perf_counter() < deadline and not feed.finished():
+        taken = feed.latest()
+        if taken is not None and taken[0] > seq:
+            seq = taken[0]
+            yield taken[1]
+        else:
+            time.sleep(0.005)
+
+
 def _get_ready(
-    robot: Robot, controller: Controller, motion: Motion, opts: RunOptions, realtime: bool, state: RobotState
+    robot: Robot,
+    controller: Controller,
+    frames: Iterable[SkeletonFrame],
+    opts: RunOptions,
+    realtime: bool,
+    state: RobotState,
 ) -> RobotState:
     """Before the clip: move (easing speed) to the posture of the first valid frame, so that
     tracking does not start with a jump; bounded by ``opts.ready_s``."""
     dt = controller.config.dt
     first = None
-    for i in range(min(len(motion), 30)):
-        candidate = controller.retargeter.update(motion.frame(i))
+    for frame in frames:
+        candidate = controller.retargeter.update(frame)
         if all(candidate.is_chain_valid(c) for c in ARM_CHAINS):
             first = candidate
             break
@@ -716,17 +872,18 @@ def _get_ready(
 def _record_tick(
     recorder: Any,
     t: float,
-    motion: Motion,
-    frame_index: int | None,
+    motion: Motion | None,
+    frame: SkeletonFrame | None,
     info: TickInfo,
     command: FloatArray,
     measured: FloatArray,
 ) -> None:
-    if frame_index is not None:
-        frame_t = float(motion.times[frame_index] - motion.times[0])  # its own time: replays agree
-        recorder.write_skeleton(
-            frame_t, motion.joint_names, motion.positions[frame_index], motion.valid[frame_index]
-        )
+    if frame is not None:  # at its own time (from the clip's start): replays agree
+        frame_t = frame.time - (float(motion.times[0]) if motion is not None else 0.0)
+        names = tuple(frame.valid) or tuple(frame.joints)
+        positions = np.array([frame.joints.get(n, NAN3) for n in names], dtype=float)
+        valid = np.array([frame.is_valid(n) for n in names], dtype=bool)
+        recorder.write_skeleton(frame_t, names, np.where(valid[:, None], positions, 0.0), valid)
     if info.targets:
         recorder.write_targets(t, info.targets)
     recorder.write_support(t, info.support, info.polygon if len(info.polygon) else None)
@@ -736,12 +893,13 @@ def _record_tick(
 
 def _stop_safely(
     robot: Robot, controller: Controller, opts: RunOptions, realtime: bool, state: RobotState
-) -> None:
+) -> BackendError | None:
     """Bring the robot to the safe posture (bounded time), then close the backend.
 
     On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
     straight to StandInit from single support falls); then every joint eases to StandInit. A
-    lost connection ends this quietly: the backend's own close() handles what it can.
+    lost connection ends the easing: the backend's own close() handles what it can, and the
+    error is returned (:func:`run` raises it when nothing else went wrong first).
     """
     dt = controller.config.dt
     try:
@@ -764,7 +922,8 @@ def _stop_safely(
             if realtime:
                 time.sleep(dt)
             robot.advance(dt)
-    except BackendError:
-        pass  # the connection is gone: the backend's own close() handles the robot
+    except BackendError as exc:
+        return exc  # the connection is gone: the backend's own close() handles the robot
     finally:
         robot.close()
+    return None
