@@ -25,7 +25,6 @@ first, as the bag reader does, changes nothing but rounding.
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -39,17 +38,16 @@ from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
 from naoteleop.robots.base import Robot, RobotState
 from naoteleop.skeleton import OPENNI_JOINTS, SkeletonFrame
+from naoteleop.sources.openni_tf import _CHILD, OPENNI_PARENT
 
-FIXED_FRAME = "openni_depth_frame"
+FIXED_FRAME = OPENNI_PARENT
 """openni_tracker's parent frame of the skeleton (the default fixed frame)."""
-
-_CHILD = re.compile(r"^/?(?P<joint>" + "|".join(OPENNI_JOINTS) + r")(?:_(?P<user>\d+))?$")
 
 
 def parse_openni_child(child_frame_id: str) -> tuple[str, str] | None:
     """(joint, user) of an openni_tracker frame name (``"head_1"`` -> ``("head", "1")``; no suffix
     -> user ``""``), or None for a frame that is not a skeleton joint."""
-    m = _CHILD.match(child_frame_id)
+    m = _CHILD.match(child_frame_id)  # the bag reader's pattern: one definition of the names
     if m is None:
         return None
     return m.group("joint"), m.group("user") or ""
@@ -384,13 +382,17 @@ class LiveDriver:
     @staticmethod
     def _ready_goal(ctl: Controller, frame: TargetFrame) -> FloatArray:
         """(J,) the arms solved for ``frame``'s targets from the current command, the legs as they
-        are. Like :meth:`Controller.ready_posture` but from one start only: its restarts can land
-        on a far posture (ElbowYaw flipped by 2.8 rad for arms hanging straight down, 3 s of
-        easing), which a live run would spend not tracking."""
+        are. Like :meth:`Controller.ready_posture` but from one start only, and with WristYaw held
+        (it moves the hand by at most 12 mm): its restarts can land on a far posture (ElbowYaw
+        flipped by 2.8 rad for arms hanging straight down, 3 s of easing) and a free WristYaw
+        wanders by 1.6 rad, time that a live run would spend not tracking (here 0.9 s)."""
         q = ctl.q.copy()
         for chain in ARM_CHAINS:
             idx = ctl.slices[chain]
-            result = ik.solve(chain, frame.points[chain], q0=ctl.q[idx], method=ctl.ik_method, restarts=0)
+            wrist = {nao.joint_names(chain)[-1]: float(ctl.q[idx][-1])}
+            result = ik.solve(
+                chain, frame.points[chain], q0=ctl.q[idx], method=ctl.ik_method, restarts=0, fixed=wrist
+            )
             q[idx] = result.q
             ctl.reach_q[chain] = result.q.copy()
         return q
