@@ -21,8 +21,8 @@ then each backend x solver runs :func:`controller.run` and we report:
 * ``jumps``: ticks where an arm's target moved more than 30 mm while the raw target moved less;
 * ``interventions`` (samples the safety layer changed) and the run's wall time.
 
-Solvers: ``controller.SOLVERS`` when the controller exposes it (a whole-body ``wb`` included),
-else ``ik.SOLVERS``. Processes: at most 2 (``--jobs``).
+Solvers: ``controller.SOLVERS`` when the controller exposes it (a whole-body ``wb`` included;
+not ``controller.ROBOT_SOLVER``, the robot's own IK, which needs NAOqi), else ``ik.SOLVERS``. Processes: at most 2 (``--jobs``).
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ LIFT_SOLE_M = 0.01
 def solver_list() -> tuple[str, ...]:
     from naoteleop import controller, ik
 
-    return tuple(getattr(controller, "SOLVERS", ik.SOLVERS))
+    robot_own = getattr(controller, "ROBOT_SOLVER", None)  # the robot's own IK needs a real NAOqi
+    return tuple(s for s in getattr(controller, "SOLVERS", ik.SOLVERS) if s != robot_own)
 
 
 def _frame_of_tick(frame_times: np.ndarray, tick_times: np.ndarray) -> np.ndarray:
