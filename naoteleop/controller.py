@@ -113,6 +113,7 @@ class ControllerConfig:
         velocity_fraction: commands move each joint at most this fraction of its speed limit.
         loss_timeout_s: hold the posture this long without a valid frame, then ease to safety.
         ease_speed_rad_s: joint speed used when easing to the safe posture [rad/s].
+        ease_accel_rad_s2: joint acceleration of the easing profile [rad/s^2].
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
     """
 
@@ -126,12 +127,19 @@ class ControllerConfig:
     velocity_fraction: float = 0.9
     loss_timeout_s: float = 0.5
     ease_speed_rad_s: float = 1.0
+    ease_accel_rad_s2: float = 2.0
     mirror: bool = False
 
     def __post_init__(self) -> None:
         check_solver(self.solver)
         preset(self.preset, self.solver)
-        for name in ("rate_hz", "velocity_fraction", "loss_timeout_s", "ease_speed_rad_s"):
+        for name in (
+            "rate_hz",
+            "velocity_fraction",
+            "loss_timeout_s",
+            "ease_speed_rad_s",
+            "ease_accel_rad_s2",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"controller option {name} must be > 0, got {value}")
@@ -221,6 +229,8 @@ class Controller:
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
+        self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
+        self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
         self.last_valid_t = -math.inf
@@ -482,9 +492,26 @@ class Controller:
         return self.q.copy(), info
 
     def eased_toward(self, goal: FloatArray) -> FloatArray:
-        """(J,) the last command moved one tick toward ``goal`` at the easing speed."""
-        step = self.config.ease_speed_rad_s * self.config.dt
-        return np.asarray(self.q + np.clip(goal - self.q, -step, step))
+        """(J,) the last command moved one tick toward ``goal`` on a smooth profile: each joint
+        accelerates at most ``ease_accel_rad_s2`` up to ``ease_speed_rad_s`` and decelerates to
+        arrive at rest. A joint whose command something else changed since the last easing tick
+        starts again from rest. (A constant-speed ease starts and stops with a jolt: the MuJoCo NAO
+        fell backwards at the end of every run when its legs eased to StandInit at 1 rad/s.)"""
+        dt = self.config.dt
+        accel = self.config.ease_accel_rad_s2
+        error = goal - self.q
+        previous = np.where(self.q == self._ease_last, self._ease_velocity, 0.0)
+        # the fastest speed from which ticks decelerating by accel * dt still stop at the goal
+        half = 0.5 * accel * dt
+        stop_speed = np.sqrt(half * half + 2.0 * accel * np.abs(error)) - half
+        wanted = np.sign(error) * np.minimum(self.config.ease_speed_rad_s, stop_speed)
+        velocity = np.clip(wanted, previous - accel * dt, previous + accel * dt)
+        step = velocity * dt
+        step = np.where(np.abs(step) >= np.abs(error), error, step)  # never overshoot
+        eased = np.asarray(self.q + step)
+        self._ease_velocity = step / dt
+        self._ease_last = eased.copy()
+        return eased
 
     def ease_step(self) -> FloatArray:
         """One tick toward the safe posture (for stopping). With ``wb``, the QP first puts a lifted
