@@ -22,7 +22,8 @@ then each backend x solver runs :func:`controller.run` and we report:
 * ``interventions`` (samples the safety layer changed) and the run's wall time.
 
 Solvers: ``controller.SOLVERS`` when the controller exposes it (a whole-body ``wb`` included;
-not ``controller.ROBOT_SOLVER``, the robot's own IK, which needs NAOqi), else ``ik.SOLVERS``. Processes: at most 2 (``--jobs``).
+not ``controller.ROBOT_SOLVER``, the robot's own IK, which needs NAOqi), else ``ik.SOLVERS``.
+Processes: at most 2 (``--jobs``).
 """
 
 from __future__ import annotations
