@@ -278,8 +278,9 @@ def teleoperate(
             raise
     try:
         options = controller.RunOptions(
-            realtime=args.realtime, progress=_progress_printer(label, not args.quiet), recorder=recorder
-        )
+            realtime=args.realtime, progress=_progress_printer(label, not args.quiet), recorder=recorder,
+            log_dir=out / "timeseries",  # every tick, one .npy per column (numpy.load)
+        )  # fmt: skip
         log = controller.run(motion, robot, config, options)
     finally:
         if recorder is not None:

@@ -33,20 +33,17 @@ k = 0.01 m, the smallest damping that keeps steps near the stretched-arm singula
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao, safety, wholebody
-from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
+from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
-from naoteleop.robots.base import Robot, RobotState
-from naoteleop.runlog import RunLog
-from naoteleop.skeleton import Motion
+from naoteleop.robots.base import RobotState
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
@@ -201,6 +198,9 @@ class Controller:
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
         self.last_valid_t = -math.inf
+        self.frame_t = -math.inf  # controller time of the freshest frame [s]
+        leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
+        self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {
             chain: kinematics.fk_matrix(chain, self.q[self.slices[chain]])[:3, 3] for chain in LEG_CHAINS
@@ -465,278 +465,28 @@ class Controller:
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()
 
-    def at_safe_posture(self, tolerance_rad: float = 1e-3) -> bool:
-        return bool(np.max(np.abs(self.q - self.safe)) <= tolerance_rad)
+    def at_safe_posture(self, tolerance_rad: float = 1e-3, legs: bool = True) -> bool:
+        """The last command is within ``tolerance_rad`` of the safe posture (``legs=False``: the
+        joints other than the legs')."""
+        error = np.abs(self.q - self.safe)
+        if not legs:
+            error = error[self._upper_body]
+        return bool(np.max(error) <= tolerance_rad)
 
 
-# --- The run loop ----------------------------------------------------------------------------
+# --- The run loop lives in naoteleop.session ----------------------------------------------------
 
-
-@dataclass
-class RunOptions:
-    """How :func:`run` drives a backend.
-
-    Attributes:
-        realtime: keep to the wall clock (always true for a robot that is not simulated).
-        tail_s: keep running this long after the last frame (the robot settles) [s].
-        ready_s: at most this long to take the first frame's posture before the clip starts
-            (not logged) [s].
-        stop_ease_s: at most this long easing to the safe posture at the end [s].
-        progress: a callback (done, total) called about 10 times a second, or None.
-        recorder: a :class:`naoteleop.record.BagRecorder` or None.
-    """
-
-    realtime: bool = False
-    tail_s: float = 0.5
-    ready_s: float = 4.0
-    stop_ease_s: float = 6.0
-    progress: Callable[[int, int], None] | None = None
-    recorder: Any = None
-
-
-NAN3 = np.full(3, np.nan)
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 
-
-def run(motion: Motion, robot: Robot, config: ControllerConfig, options: RunOptions | None = None) -> RunLog:
-    """Teleoperate ``robot`` with ``motion`` and return the per-tick log (metrics not yet set).
-
-    The frames are fed at their timestamps relative to the first one; each tick takes the freshest
-    frame not later than its time. A backend error stops the run safely and is re-raised.
-    """
-    opts = options or RunOptions()
-    if len(motion) == 0:
-        raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
-    realtime = opts.realtime or not robot.simulated
-    dt = config.dt
-    times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
-    n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
-    controller: Controller | None = None
-    clearance: list[float] = []
-    raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
-    rows: dict[str, list[Any]] = {
-        k: [] for k in ("t", "cmd", "meas", "support", "com", "poly", "margin", "tilt", "tick")
-    }
-    targets_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
-    reached_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
-    stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0, "fell": False}
-    next_frame = 0
-    last_progress = 0.0
-    wall0 = time.perf_counter()
-    try:
-        robot.wake_up()  # first: the controller starts from the woken posture, read after it
-        state = robot.read()
-        controller = Controller(config, state.angles, has_imu=robot.has_imu)
-        state = _get_ready(robot, controller, motion, opts, realtime, state)
-        wall0 = time.perf_counter()
-        for k in range(n_ticks):
-            t = k * dt
-            t0 = time.perf_counter_ns()
-            # the freshest frame not later than t; older ones are dropped
-            last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
-            new_frame = last >= next_frame
-            if new_frame:
-                stats["dropped_frames"] += last - next_frame
-                target_frame = controller.retargeter.update(motion.frame(last))
-                controller.observe(t, target_frame)
-                next_frame = last + 1
-            command, info = controller.tick(t, state)
-            tick_us = (time.perf_counter_ns() - t0) / 1e3
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-            if realtime:
-                delay = wall0 + t + dt - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-            robot.advance(dt)
-            state = robot.read()
-            stats["lost_ticks"] += info.mode != "track"
-            stats["eased_ticks"] += info.mode == "ease"
-            stats["fell"] = stats["fell"] or state.fell
-            readings = controller.measured_angles(state)
-            measured = np.array([readings[n] for n in JOINT_NAMES])
-            rows["t"].append(t)
-            rows["cmd"].append(command)
-            rows["meas"].append(measured)
-            rows["support"].append(info.support)
-            rows["com"].append(info.com_xy)
-            rows["poly"].append(info.polygon)
-            rows["margin"].append(info.com_margin_m)
-            rows["tilt"].append(state.tilt_deg)
-            rows["tick"].append(tick_us)
-            clearance.append(_foot_clearance(state, measured, info.support))
-            tracking = info.mode == "track"
-            body = kinematics.body_fk(readings)
-            for chain in nao.CHAINS:
-                reached_log[chain].append(body.effector(chain)[:3, 3].copy())
-                # errors count only while tracking: a held or eased posture has no target
-                targets_log[chain].append(info.targets[chain] if tracking and chain in info.targets else NAN3)
-                if tracking and chain in raw_error and chain in controller.raw_points:
-                    raw_error[chain].append(
-                        float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
-                    )
-            if opts.recorder is not None:
-                _record_tick(opts.recorder, t, motion, last if new_frame else None, info, command, measured)
-            if opts.progress is not None and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1):
-                last_progress = time.perf_counter()
-                opts.progress(k + 1, n_ticks)
-            if stats["fell"] and robot.simulated:
-                break
-    finally:
-        if controller is None:  # failed while waking up: nothing was commanded
-            robot.close()
-        else:
-            _stop_safely(robot, controller, opts, realtime, state)
-    commanded = np.array(rows["cmd"])
-    measured_arr = np.array(rows["meas"])
-    log = RunLog(
-        times=np.array(rows["t"]),
-        joint_names=JOINT_NAMES,
-        commanded=commanded,
-        measured=measured_arr,
-        targets={c: np.array(v) for c, v in targets_log.items()},
-        reached={c: np.array(v) for c, v in reached_log.items()},
-        support=tuple(rows["support"]),
-        com_xy=np.array(rows["com"]),
-        polygons=rows["poly"],
-        com_margin_m=np.array(rows["margin"], dtype=float),
-        torso_tilt_deg=np.array(rows["tilt"]),
-        tick_us=np.array(rows["tick"]),
-    )
-    gain, damping = config.gains
-    log.meta = {
-        "source": motion.source,
-        "backend": robot.name,
-        "solver": config.solver,
-        "gain": gain,
-        "damping": damping,
-        "preset": config.preset,
-        "rate_hz": config.rate_hz,
-        "feed_forward": config.feed_forward,
-        "realtime": realtime,
-        "wall_s": time.perf_counter() - wall0,
-        **stats,
-        **violations(log, dt),
-        "max_foot_clearance_m": max(clearance, default=0.0),
-        "safety_interventions": controller.interventions if controller is not None else 0,
-        "tracked_fraction": 1.0 - stats["lost_ticks"] / max(len(rows["t"]), 1),
-        "imitation_error": {
-            chain: {"rms_error_m": float(np.sqrt(np.mean(np.square(e)))), "max_error_m": float(np.max(e))}
-            for chain, e in raw_error.items()
-            if e
-        },
-        "dt": dt,
-    }
-    return log
+_SESSION_NAMES = ("run", "RunOptions", "run_metrics", "violations", "NAN3")
 
 
-def _foot_clearance(state: RobotState, measured: FloatArray, support: str) -> float:
-    """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
-    else from FK with the supporting sole flat on the floor (the left one in double support)."""
-    if "left_sole_height_m" in state.extra and "right_sole_height_m" in state.extra:
-        return max(float(state.extra["left_sole_height_m"]), float(state.extra["right_sole_height_m"]))
-    angles = dict(zip(JOINT_NAMES, measured.tolist(), strict=True))
-    return max(balance.sole_clearances(angles, support).values())
+def __getattr__(name: str) -> Any:
+    """The run loop's names (:func:`naoteleop.session.run`, ``RunOptions``, ``run_metrics``,
+    ``violations``) are importable from here as before; looked up on use, because the session
+    module imports this one."""
+    if name in _SESSION_NAMES:
+        from naoteleop import session
 
-
-def run_metrics(log: RunLog) -> dict[str, Any]:
-    """The run's ``metrics.json`` content (:func:`naoteleop.report.compute_metrics` plus the run's
-    own counts)."""
-    from naoteleop import report
-
-    keys = (
-        "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
-        "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
-        "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
-    )  # fmt: skip
-    return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
-
-
-def violations(log: RunLog, dt: float) -> dict[str, int]:
-    """:func:`naoteleop.safety.count_violations` of a log, as metrics."""
-    counts = safety.count_violations(log.joint_names, log.commanded, log.measured, dt)
-    return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
-
-
-def _get_ready(
-    robot: Robot, controller: Controller, motion: Motion, opts: RunOptions, realtime: bool, state: RobotState
-) -> RobotState:
-    """Before the clip: move (easing speed) to the posture of the first valid frame, so that
-    tracking does not start with a jump; bounded by ``opts.ready_s``."""
-    dt = controller.config.dt
-    first = None
-    for i in range(min(len(motion), 30)):
-        candidate = controller.retargeter.update(motion.frame(i))
-        if all(candidate.is_chain_valid(c) for c in ARM_CHAINS):
-            first = candidate
-            break
-    controller.retargeter.reset()
-    if first is None:
-        return state
-    goal = controller.ready_posture(first)
-    for _ in range(int(opts.ready_s / dt)):
-        if np.max(np.abs(controller.q - goal)) < 1e-3:
-            break
-        command, _ = controller.move_toward(goal, state)
-        robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-        if realtime:
-            time.sleep(dt)
-        robot.advance(dt)
-        state = robot.read()
-    return state
-
-
-def _record_tick(
-    recorder: Any,
-    t: float,
-    motion: Motion,
-    frame_index: int | None,
-    info: TickInfo,
-    command: FloatArray,
-    measured: FloatArray,
-) -> None:
-    if frame_index is not None:
-        frame_t = float(motion.times[frame_index] - motion.times[0])  # its own time: replays agree
-        recorder.write_skeleton(
-            frame_t, motion.joint_names, motion.positions[frame_index], motion.valid[frame_index]
-        )
-    if info.targets:
-        recorder.write_targets(t, info.targets)
-    recorder.write_support(t, info.support, info.polygon if len(info.polygon) else None)
-    recorder.write_joints(t, "/joint_commands", JOINT_NAMES, command)
-    recorder.write_joints(t, "/joint_states", JOINT_NAMES, measured)
-
-
-def _stop_safely(
-    robot: Robot, controller: Controller, opts: RunOptions, realtime: bool, state: RobotState
-) -> None:
-    """Bring the robot to the safe posture (bounded time), then close the backend.
-
-    On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
-    straight to StandInit from single support falls); then every joint eases to StandInit. A
-    lost connection ends this quietly: the backend's own close() handles what it can.
-    """
-    dt = controller.config.dt
-    try:
-        budget = int(opts.stop_ease_s / dt)
-        if controller.balancer is not None:
-            for _ in range(budget):
-                if controller.balancer.support == "double" and controller.balancer.phase == "stand":
-                    break
-                command, _ = controller.move_toward(controller.q, state)  # legs: balance only
-                robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-                if realtime:
-                    time.sleep(dt)
-                robot.advance(dt)
-                state = robot.read()
-        for _ in range(budget):
-            if controller.at_safe_posture():
-                break
-            command = controller.ease_step()
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-            if realtime:
-                time.sleep(dt)
-            robot.advance(dt)
-    except BackendError:
-        pass  # the connection is gone: the backend's own close() handles the robot
-    finally:
-        robot.close()
+        return getattr(session, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

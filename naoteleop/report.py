@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from naoteleop import runlog
 from naoteleop.errors import DependencyMissingError
 from naoteleop.nao import FloatArray
 from naoteleop.runlog import RunLog
@@ -65,7 +66,8 @@ def jsonable(value: Any) -> Any:
 
 
 def _tick_durations(times: FloatArray) -> FloatArray:
-    """(N,) duration of each tick [s]: tick i lasts until tick i+1; the last lasts the median."""
+    """(N,) duration of each tick [s] for the plots' support shading: tick i lasts until tick
+    i+1; the last lasts the median."""
     t = np.asarray(times, dtype=np.float64)
     if len(t) == 0:
         return np.zeros(0)
@@ -77,15 +79,10 @@ def _tick_durations(times: FloatArray) -> FloatArray:
 
 
 def chain_errors(run: RunLog) -> dict[str, FloatArray]:
-    """{chain: (N,) |reached - target| [m]} for the chains in both ``targets`` and ``reached``
-    (NaN where either is missing)."""
-    out: dict[str, FloatArray] = {}
-    for chain in _chains(run):
-        d = np.asarray(run.reached[chain], dtype=np.float64) - np.asarray(
-            run.targets[chain], dtype=np.float64
-        )
-        out[chain] = np.linalg.norm(d.reshape(-1, 3), axis=1)
-    return out
+    """{chain: (N,) |reached - target| [m]} (:func:`naoteleop.runlog.chain_errors`), in
+    :data:`CHAIN_ORDER`."""
+    errors = runlog.chain_errors(run)
+    return {chain: errors[chain] for chain in _chains(run)}
 
 
 def _chains(run: RunLog) -> list[str]:
@@ -94,53 +91,18 @@ def _chains(run: RunLog) -> list[str]:
 
 
 def compute_metrics(run: RunLog, **extra: Any) -> dict[str, Any]:
-    """The metrics of a run, JSON-ready (None where undefined).
-
-    Keys:
-        frames: N ticks.
-        duration_s: last minus first tick time [s].
-        chains: {chain: {rms_error_m, max_error_m}} of |reached - targets| over the ticks with
-            finite values [m].
-        tick_us: {median, p99} controller compute per tick [us].
-        single_support_s: time spent with support != "double" [s]; tick i lasts until tick i+1,
-            the last tick lasts the median tick period.
-        min_com_margin_m: smallest CoM margin over single-support ticks [m] (None if none).
-        max_torso_tilt_deg: largest |torso tilt| [deg].
+    """The metrics of a run, JSON-ready (None where undefined): the statistics of every tick,
+    :func:`naoteleop.runlog.summarise` (keys ``frames``, ``duration_s``, ``chains``, ``tick_us``,
+    ``single_support_s``, ``min_com_margin_m``, ``max_torso_tilt_deg``; see
+    :class:`naoteleop.runlog.RunStats`).
 
     ``extra`` keyword values (``source``, ``solver``, ``gain``, ``fell``, ...) are merged in last
     (they win over computed keys of the same name).
     """
-    times = np.asarray(run.times, dtype=np.float64)
-    n = len(times)
-    finite_t = times[np.isfinite(times)]
-    metrics: dict[str, Any] = {
-        "frames": n,
-        "duration_s": float(finite_t[-1] - finite_t[0]) if len(finite_t) >= 2 else 0.0,
+    metrics = runlog.summarise(run)
+    metrics["chains"] = {
+        chain: metrics["chains"][chain] for chain in _chains(run) if chain in metrics["chains"]
     }
-    chains: dict[str, dict[str, float | None]] = {}
-    for chain, err in chain_errors(run).items():
-        e = err[np.isfinite(err)]
-        chains[chain] = {
-            "rms_error_m": float(np.sqrt(np.mean(e**2))) if len(e) else None,
-            "max_error_m": float(np.max(e)) if len(e) else None,
-        }
-    metrics["chains"] = chains
-    tick = np.asarray(run.tick_us, dtype=np.float64)
-    tick = tick[np.isfinite(tick)]
-    metrics["tick_us"] = {
-        "median": float(np.median(tick)) if len(tick) else None,
-        "p99": float(np.percentile(tick, 99)) if len(tick) else None,
-    }
-    single = np.zeros(n, dtype=bool)  # ticks without a support state count as double support
-    states = list(run.support)[:n]
-    single[: len(states)] = [s != "double" for s in states]
-    metrics["single_support_s"] = float(np.sum(_tick_durations(times)[single]))
-    margin = np.asarray(run.com_margin_m, dtype=np.float64)[single]
-    margin = margin[np.isfinite(margin)]
-    metrics["min_com_margin_m"] = float(np.min(margin)) if len(margin) else None
-    tilt = np.abs(np.asarray(run.torso_tilt_deg, dtype=np.float64))
-    tilt = tilt[np.isfinite(tilt)]
-    metrics["max_torso_tilt_deg"] = float(np.max(tilt)) if len(tilt) else None
     metrics.update(extra)
     return jsonable(metrics)
 

@@ -87,19 +87,44 @@ class SafetyLayer:
         return np.asarray(q)
 
 
+class ViolationCounter:
+    """:class:`Violations` of a run counted as its commands come, in time order (constant memory).
+
+    Args:
+        joint_names: (J,) the columns of the commands.
+        dt: the command period [s].
+    """
+
+    def __init__(self, joint_names: Sequence[str], dt: float) -> None:
+        self.lower, self.upper, speed = nao.limits_of(joint_names)
+        self._max_step = speed * dt * (1 + 1e-9)
+        self._previous: FloatArray | None = None
+        self.limit = 0
+        self.velocity = 0
+
+    def add(self, commanded: FloatArray, measured: FloatArray) -> None:
+        """Count (k, J) commanded and measured rows that follow the rows added before."""
+        cmd = np.asarray(commanded, dtype=float)
+        if len(cmd) == 0:
+            return
+        self.limit += int(np.sum((cmd < self.lower) | (cmd > self.upper) | ~np.isfinite(cmd)))
+        self.limit += measured_outside(np.asarray(measured, dtype=float), self.lower, self.upper)
+        rows = cmd if self._previous is None else np.concatenate([self._previous[None], cmd])
+        self.velocity += int(np.sum(np.abs(np.diff(rows, axis=0)) > self._max_step))
+        self._previous = cmd[-1].copy()
+
+    def result(self) -> Violations:
+        return Violations(self.limit, self.velocity)
+
+
 def count_violations(
     joint_names: Sequence[str], commanded: FloatArray, measured: FloatArray, dt: float
 ) -> Violations:
     """Violations in a run's (N, J) commanded and measured joint angles, ``dt`` [s] apart (see
     :class:`Violations`)."""
-    if len(commanded) == 0:
-        return Violations(0, 0)
-    lower, upper, speed = nao.limits_of(joint_names)
-    limit = int(np.sum((commanded < lower) | (commanded > upper) | ~np.isfinite(commanded)))
-    limit += measured_outside(measured, lower, upper)
-    steps = np.abs(np.diff(commanded, axis=0))
-    velocity = int(np.sum(steps > speed * dt * (1 + 1e-9)))
-    return Violations(limit, velocity)
+    counter = ViolationCounter(joint_names, dt)
+    counter.add(commanded, measured)
+    return counter.result()
 
 
 def measured_outside(measured: FloatArray, lower: FloatArray, upper: FloatArray) -> int:

@@ -73,6 +73,8 @@ class Robot(abc.ABC):
     """The torso inclination (``RobotState.torso_angle_x/y``) is measured."""
     has_contacts: ClassVar[bool] = False
     """The soles' contact forces (``RobotState.foot_force_n``) are measured."""
+    can_fall: ClassVar[bool] = True
+    """The robot has a body that gravity acts on (everything but the kinematic NAO)."""
     has_ground_truth: ClassVar[bool] = False
     """A simulator's world state is readable: ``RobotState.extra`` holds ``left_sole_height_m``,
     ``right_sole_height_m`` and ``tilt_deg``, and :meth:`ground_truth_margin` answers."""

@@ -21,6 +21,7 @@ class KinematicRobot(Robot):
 
     name = "kinematic"
     simulated = True
+    can_fall = False
 
     def __init__(self, initial: Mapping[str, float] | None = None) -> None:
         start = dict(nao.STAND_INIT if initial is None else initial)
