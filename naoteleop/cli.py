@@ -155,6 +155,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--backend", default="mujoco", choices=("kinematic", "mujoco"), help="robot (default: mujoco)"
     )
 
+    p_export = sub.add_parser(
+        "export-tf",
+        help="write a motion as an openni_tracker tf bag (for rosbag play into the ROS graph)",
+        description="Write the skeleton of a BVH file, a bag or synthetic:NAME as openni_tracker "
+        "publishes it (children head_1 ... right_foot_1 in openni_depth_frame, one tf message per "
+        "joint, at the clip's frame times): a ROS 1 bag if OUT ends in .bag, else a ROS 2 MCAP bag.",
+    )
+    p_export.add_argument("source", metavar="SOURCE", help="a BVH file, a bag or synthetic:NAME")
+    p_export.add_argument(
+        "bag_out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a new folder (ROS 2 MCAP)"
+    )
+    p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
+    p_export.add_argument(
+        "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
+    )
+    p_export.add_argument(
+        "--camera-height", type=float, default=1.0, metavar="M", help="camera above the floor [m] (default 1)"
+    )
+
     p_virtual = sub.add_parser(
         "virtual-nao",
         help="serve a simulated NAO over the NAOqi protocol (ALMotion, ALMemory, ...)",
@@ -345,13 +364,29 @@ def _run_demo(args: argparse.Namespace) -> int:
         )  # each run's bag beside its report: open it in Foxglove, or `naoteleop replay` it
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
+    figures = []
     for motion_name, logs in motion_runs.items():  # the seed's comparison figures, per motion
-        report.write_summary([(n, lg.metrics) for n, lg in logs], args.out / motion_name, logs=logs)
+        report.write_summary(
+            [(n, lg.metrics) for n, lg in logs],
+            args.out / motion_name,
+            logs=logs,
+            title=f"{motion_name}: {len(logs)} runs compared",
+        )
+        chain = report.moving_chain(logs[0][1])
+        if chain is not None:
+            figures.append(
+                (
+                    f"{motion_name}/compare_{chain}.png",
+                    f"{motion_name}: {chain} of every run against the reference",
+                )
+            )
     links = [
         (f"{m}: its {len(lg)} runs compared (seed-style figures)", f"{m}/index.html")
         for m, lg in motion_runs.items()
     ]
-    index = report.write_summary(runs, args.out, links=links)
+    index = report.write_summary(
+        runs, args.out, links=links, title="naoteleop demo: the seed's three experiments", figures=figures
+    )
     print()
     print(report.format_table(runs))
     print(f"\n{len(runs)} runs in {time.perf_counter() - started:.0f} s; report: {index}")
@@ -387,6 +422,21 @@ def _run_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_export_tf(args: argparse.Namespace) -> int:
+    from naoteleop import sources
+    from naoteleop.sources.bag import write_tf_bag
+
+    out = Path(args.bag_out)
+    if out.exists():
+        raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
+    motion = sources.open_source(args.source)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    distance, height = args.camera_distance, args.camera_height
+    write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)
+    print(f"{out}: {len(motion)} frames, {motion.duration:.2f} s, user {args.user}, openni_depth_frame")
+    return 0
+
+
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
@@ -400,6 +450,7 @@ COMMANDS = {
     "demo": _run_demo,
     "experiment": _run_experiment,
     "virtual-nao": _run_virtual_nao,
+    "export-tf": _run_export_tf,
 }
 
 
@@ -427,6 +478,8 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("bag", "reading a ROS bag"))
     if getattr(args, "record", None) is not None:
         needs.append(("bag", "--record"))
+    if args.command == "export-tf":
+        needs.append(("bag", "writing a ROS bag"))
     return needs
 
 

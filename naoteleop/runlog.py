@@ -93,9 +93,9 @@ class RunStats:
     ``frames``, ``duration_s``, ``chains`` {chain: rms and max |reached - target| over the ticks
     where both are finite [m]}, ``tick_us`` {median, p99} [us], ``single_support_s`` (tick i lasts
     until tick i+1, the last one the median tick period), ``min_com_margin_m`` over the ticks on
-    one foot, ``max_torso_tilt_deg`` (None where nothing finite was seen). Tick times and tick
-    periods are kept (16 bytes a tick) for the exact median and percentile; everything else is
-    a few numbers.
+    one foot, ``min_com_margin_all_m`` over all ticks, ``max_torso_tilt_deg`` (None where
+    nothing finite was seen). Tick times and tick periods are kept (16 bytes a tick) for the
+    exact median and percentile; everything else is a few numbers.
     """
 
     def __init__(self) -> None:
@@ -110,6 +110,7 @@ class RunStats:
         self._single_s = 0.0
         self._last_single = False
         self._min_margin = math.inf
+        self._min_margin_all = math.inf
         self._max_tilt = -math.inf
 
     def add(
@@ -146,10 +147,14 @@ class RunStats:
             self._periods.append(periods[np.isfinite(periods) & (periods > 0)])
         self._last_single = bool(single[-1])
         self.frames += len(t)
-        margins = np.asarray(com_margin_m, dtype=np.float64)[np.asarray(single, dtype=bool)]
+        all_margins = np.asarray(com_margin_m, dtype=np.float64)
+        margins = all_margins[np.asarray(single, dtype=bool)]
         margins = margins[np.isfinite(margins)]
         if len(margins):
             self._min_margin = min(self._min_margin, float(margins.min()))
+        all_margins = all_margins[np.isfinite(all_margins)]
+        if len(all_margins):
+            self._min_margin_all = min(self._min_margin_all, float(all_margins.min()))
         tilt = np.abs(np.asarray(torso_tilt_deg, dtype=np.float64))
         tilt = tilt[np.isfinite(tilt)]
         if len(tilt):
@@ -188,6 +193,7 @@ class RunStats:
             },
             "single_support_s": single_s,
             "min_com_margin_m": self._min_margin if math.isfinite(self._min_margin) else None,
+            "min_com_margin_all_m": self._min_margin_all if math.isfinite(self._min_margin_all) else None,
             "max_torso_tilt_deg": self._max_tilt if math.isfinite(self._max_tilt) else None,
         }
 

@@ -80,7 +80,13 @@ def test_stream_decimation_and_statistics(tmp_path: Path, n: int, max_rows: int,
     # the statistics of every tick, whatever was kept
     exact, streamed = summarise(whole), log.summary
     assert streamed is not None and streamed["frames"] == n
-    for key in ("duration_s", "single_support_s", "min_com_margin_m", "max_torso_tilt_deg"):
+    for key in (
+        "duration_s",
+        "single_support_s",
+        "min_com_margin_m",
+        "min_com_margin_all_m",
+        "max_torso_tilt_deg",
+    ):
         assert streamed[key] == pytest.approx(exact[key], rel=1e-12), key
     assert streamed["tick_us"] == exact["tick_us"]
     for chain in CHAINS:
