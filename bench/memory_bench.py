@@ -91,6 +91,7 @@ def measure(minutes: list[float]) -> dict[str, Any]:
             cwd=REPO,
         )
         runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(f"[memory_bench] {json.dumps(runs[-1])}", file=sys.stderr, flush=True)
     first, last = runs[0], runs[-1]
     return {
         "machine": {

@@ -14,20 +14,12 @@ Safety is the controller's, not the backend's:
   joint's velocity limit (a rate limit against the previous command); L/RHipYawPitch are equal;
 * tracking loss (no valid frame) holds the last posture; after ``loss_timeout_s`` the robot eases
   to the safe posture (StandInit, double support) until tracking comes back;
-* :func:`run` wakes the robot before reading the posture it starts from, and always ends by
-  easing to the safe posture, whatever stopped it (end of input, Ctrl-C, a backend error): on
-  one foot the balance first puts the other foot down; then it closes the backend (a real robot
-  then rests).
+* the run loop (:mod:`naoteleop.session`, :func:`run` re-exported here) wakes the robot before
+  reading the posture it starts from and always ends by easing to the safe posture, whatever
+  stopped it.
 
-Gains. :func:`naoteleop.ik.step` integrates ``q += dt J^+ (v_d + K e)``, K in 1/s. The seed gives
-K = 10 and k = 1 with no units and no time step (its Algorithm 1 applies ``J^+ K e`` once per
-step). Read in SI, k = 1 m swamps the arm's Jacobian (its squared singular values are 0.001-0.06
-m^2): read per second the arm barely moves, read per step (K = 1000 /s at 100 Hz, k = 1 m) the
-weak directions converge in about a second and the low-gain set lags by 2-5 cm on the seed's arm
-motions. The presets therefore keep the seed's K (10 /s, and 3 /s for the low-gain set) with
-k = 0.01 m, the smallest damping that keeps steps near the stretched-arm singularity bounded
-(k = 0.001 m gives 3 cm spikes there). The literal reading is one option away:
-``--gain 1000 --damping 1``. The Moore-Penrose (``matrix``) law is undamped.
+Gains: :data:`PRESETS` keep the seed's K (10 /s, and 3 /s for the low-gain set) with the damping
+k = 0.01 m; README.md ("Gains") says why, with the measurements.
 """
 
 from __future__ import annotations
@@ -305,7 +297,7 @@ class Controller:
             )
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
-                self._whole_body(info, "double", None, None, None, posture=desired)
+                self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
                 return self.q.copy(), info
         else:
             frame = self.frame
@@ -332,6 +324,7 @@ class Controller:
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
                 self._whole_body(
+                    self.wholebody,
                     info, requested, swing_offset,
                     {c: targets[c] for c in ARM_CHAINS},
                     hand_velocities if cfg.feed_forward else None,
@@ -352,6 +345,7 @@ class Controller:
 
     def _whole_body(
         self,
+        solver: wholebody.WholeBody,
         info: TickInfo,
         requested: str,
         swing_offset: FloatArray | None,
@@ -362,8 +356,7 @@ class Controller:
         """The ``wb`` solver for all joints: one QP step, then the safety layer; its support, CoM,
         polygon and sole targets go into ``info``. ``posture`` (24,) = this tick's joint goal
         (easing, getting ready) instead of the hands' targets."""
-        assert self.wholebody is not None
-        out = self.wholebody.step(
+        out = solver.step(
             self.q, hand_targets, hand_velocities, requested, swing_offset,
             posture_weight=None if posture is None else 1.0, posture=posture,
         )  # fmt: skip
@@ -443,7 +436,7 @@ class Controller:
         desired = self.eased_toward(goal)
         info = TickInfo(mode="ready", targets={}, support="double")
         if self.wholebody is not None:
-            self._whole_body(info, "double", None, None, None, posture=desired)
+            self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
             return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
         self.q = self.safe_command(desired)
@@ -460,7 +453,7 @@ class Controller:
         wb = self.wholebody
         if wb is not None and (wb.support != "double" or wb.phase != "stand"):
             info = TickInfo(mode="ease", targets={}, support="double")
-            self._whole_body(info, "double", None, None, None, posture=self.eased_toward(self.safe))
+            self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
             return self.q.copy()
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()

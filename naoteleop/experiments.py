@@ -2,7 +2,9 @@
 
 ``run_experiment(name, backend=..., solver=..., out_dir=...)`` drives a robot backend with the
 :class:`naoteleop.balance.Balancer` in the loop at 100 Hz and writes ``out_dir/metrics.json``
-(and ``out_dir/timeseries.npz``).
+(and ``out_dir/timeseries.npz``: per tick ``t``, ``tilt_deg``, ``margin_m``, ``swing_height_m``,
+``single``, ..., and on a simulator the ground truth ``com_world_xy`` (N, 2) and
+``support_points_xy`` (N, 8, 2) the supporting soles' contact points, NaN-padded [m]).
 
 * ``stand``: 10 s in double support at the start posture.
 * ``left-leg-raise`` (stand on the right foot) / ``right-leg-raise`` (stand on the left foot):
@@ -174,6 +176,7 @@ def _run(robot: Robot, balancer: Any, name: str, backend: str) -> tuple[dict[str
         k: [] for k in ("t", "tilt_deg", "tilt_change_deg", "margin_m", "swing_height_m", "single")
     }
     phases: list[str] = []
+    truth: dict[str, list[FloatArray]] = {"com_world_xy": [], "support_points_xy": []}  # ground truth
     fell = False
     measured_violations = 0
     single_ticks = 0
@@ -210,6 +213,11 @@ def _run(robot: Robot, balancer: Any, name: str, backend: str) -> tuple[dict[str
         fell = fell or state.fell
         if physics:
             margin = robot.ground_truth_margin(support)
+            truth["com_world_xy"].append(robot.ground_truth_com()[:2])
+            points = np.full((8, 2), np.nan)
+            contact = robot.ground_truth_contacts(support)
+            points[: len(contact)] = contact
+            truth["support_points_xy"].append(points)
             heights = {s: float(state.extra[f"{s}_sole_height_m"]) for s in ("left", "right")}
             tilt_deg = float(state.extra["tilt_deg"])
         else:
@@ -255,6 +263,7 @@ def _run(robot: Robot, balancer: Any, name: str, backend: str) -> tuple[dict[str
         "real_time_factor": t / wall if wall > 0 else None,
     }
     series = {k: np.asarray(v) for k, v in rows.items()}
+    series.update({k: np.asarray(v) for k, v in truth.items() if v})
     return metrics, series
 
 

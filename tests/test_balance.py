@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import urdf_reference as urdf
 from scipy.spatial import ConvexHull
 
 from naoteleop import balance, kinematics, nao, rotations
@@ -47,8 +48,14 @@ def test_double_support_polygon_is_hull_of_both_soles() -> None:
     area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
     lean = -sum(angles[f"L{j}Pitch"] for j in ("Hip", "Knee", "Ankle"))  # torso pitch, soles flat
     assert area == pytest.approx(ref.volume / np.cos(lean), rel=1e-3)
-    width = st.polygon[:, 1].max() - st.polygon[:, 1].min()
-    assert width == pytest.approx(2 * nao.HIP_OFFSET_Y + 0.0299 + 0.0299, abs=1e-6)
+    # independent reference: the URDF's eight FSR frames, in the ground frame of the left sole
+    fsr = np.array(
+        [urdf.link_pose(f"{s}Fsr{c}_frame", angles)[:3, 3] for s in "LR" for c in ("FL", "FR", "RL", "RR")]
+    )
+    ground = (fsr - st.origin_in_torso) @ st.R_ground_torso.T
+    np.testing.assert_allclose(ground[:, 2], 0.0, atol=1e-9)  # every FSR on the floor
+    hull = ground[ConvexHull(ground[:, :2]).vertices, :2]
+    _assert_same_polygon(st.polygon, hull, tolerance_m=1e-9)
     assert st.margin_m > 0.02
     left = balance.stability(angles, "left")
     assert left.margin_m < 0  # the CoM is between the feet, outside one foot's polygon
@@ -268,9 +275,9 @@ def _area(polygon: np.ndarray) -> float:
     return float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def _assert_same_polygon(a: np.ndarray, b: np.ndarray) -> None:
+def _assert_same_polygon(a: np.ndarray, b: np.ndarray, tolerance_m: float = 1e-12) -> None:
     """The same convex region: each one's vertices on the other's boundary, equal areas (a vertex
     on a straight edge, kept or dropped by rounding, does not count)."""
     for p, poly in [(p, b) for p in a] + [(p, a) for p in b]:
-        assert abs(balance.signed_margin(p, poly)) < 1e-12
-    assert _area(a) == pytest.approx(_area(b), abs=1e-14)
+        assert abs(balance.signed_margin(p, poly)) < tolerance_m
+    assert _area(a) == pytest.approx(_area(b), abs=100 * tolerance_m**2 + 1e-14)

@@ -267,12 +267,10 @@ def test_a_nan_imu_reading_does_not_stop_the_run() -> None:
 
 def test_an_empty_motion_is_refused() -> None:
     stand = sources.synthetic("stand")
-    try:
-        empty = Motion(
-            stand.joint_names, stand.positions[:0], stand.times[:0], stand.valid[:0], 30.0, "empty.bag"
-        )
-    except InvalidInputError:
-        return  # the Motion type refuses it already: nothing can reach the controller
+    empty = Motion(
+        stand.joint_names, stand.positions[:0], stand.times[:0], stand.valid[:0], 30.0, "empty.bag"
+    )
+    assert len(empty) == 0  # the Motion type takes it: the controller must refuse it
     with pytest.raises(InvalidInputError, match=r"empty\.bag: no frames"):
         controller.run(empty, KinematicRobot(), controller.ControllerConfig())
 

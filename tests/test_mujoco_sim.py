@@ -99,13 +99,23 @@ def test_starts_standing_on_both_soles() -> None:
 
 
 def test_servos_respect_velocity_limits() -> None:
+    """The servo's set-point moves toward the command at the joint's speed limit times
+    ``fraction_max_speed`` (NAO's servos), one 10 ms step at a time; the joint follows it."""
     with MujocoRobot() as robot:
-        before = robot.read().angles["LShoulderPitch"]
-        robot.command({"LShoulderPitch": -1.0})
-        robot.advance(0.05)
-        after = robot.read().angles["LShoulderPitch"]
-        limit = nao.JOINTS["LShoulderPitch"].velocity * 0.05
-        assert 0.05 < before - after <= limit + 0.02
+        actuator = robot.model.actuator("LShoulderPitch").id
+        speed = nao.JOINTS["LShoulderPitch"].velocity
+        start = robot.read().angles["LShoulderPitch"]
+        for fraction, goal in ((1.0, -1.0), (0.25, 1.4)):
+            robot.command({"LShoulderPitch": goal}, fraction_max_speed=fraction)
+            previous = float(robot.data.ctrl[actuator])
+            for _ in range(5):
+                robot.advance(0.01)
+                setpoint = float(robot.data.ctrl[actuator])
+                assert abs(setpoint - previous) == pytest.approx(speed * fraction * 0.01, rel=1e-9)
+                assert (setpoint - previous) * (goal - previous) > 0  # toward the command
+                previous = setpoint
+            if fraction == 1.0:
+                assert start - robot.read().angles["LShoulderPitch"] > 0.1  # the joint followed
 
 
 def test_falls_when_pushed_over() -> None:

@@ -230,10 +230,22 @@ def test_physics_backend_follows_set_angles() -> None:
             session.close()
 
 
-@pytest.mark.skipif(HAS_MUJOCO, reason="the MuJoCo NAO exists")
 def test_physics_without_mujoco_backend_is_a_clear_error() -> None:
-    with pytest.raises(BackendError, match="MuJoCo"):
-        VirtualNao(physics=True).start()
+    """Without the mujoco package (its import blocked in a fresh interpreter) ``--physics`` is a
+    one-line BackendError naming MuJoCo, not a traceback."""
+    code = (
+        "import sys\n"
+        "sys.modules['mujoco'] = None  # import mujoco now raises ModuleNotFoundError\n"
+        "from naoteleop.errors import BackendError\n"
+        "from naoteleop.robots.virtual_nao import VirtualNao\n"
+        "try:\n"
+        "    VirtualNao(physics=True).start()\n"
+        "except BackendError as exc:\n"
+        "    print('BackendError:', exc)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("BackendError:") and "MuJoCo" in result.stdout
 
 
 def free_port() -> int:

@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, ClassVar
 
+from naoteleop import geometry
+from naoteleop.nao import FloatArray
+
 
 @dataclass(frozen=True)
 class RobotState:
@@ -77,13 +80,23 @@ class Robot(abc.ABC):
     """The robot has a body that gravity acts on (everything but the kinematic NAO)."""
     has_ground_truth: ClassVar[bool] = False
     """A simulator's world state is readable: ``RobotState.extra`` holds ``left_sole_height_m``,
-    ``right_sole_height_m`` and ``tilt_deg``, and :meth:`ground_truth_margin` answers."""
+    ``right_sole_height_m`` and ``tilt_deg``, and the ``ground_truth_*`` methods answer."""
 
-    def ground_truth_margin(self, support: str) -> float:
-        """Signed margin [m] of the true whole-body CoM to the true contact polygon of the
-        supporting soles (``"double"``, ``"left"``, ``"right"``); only where
+    def ground_truth_com(self) -> FloatArray:
+        """(3,) the true whole-body centre of mass in the world frame [m]; only where
         :attr:`has_ground_truth`."""
         raise NotImplementedError(f"{self.name}: no ground truth (has_ground_truth is False)")
+
+    def ground_truth_contacts(self, support: str) -> FloatArray:
+        """(k, 2) the supporting soles' contact points (``"double"``: both soles') on the floor,
+        world frame [m]; only where :attr:`has_ground_truth`."""
+        raise NotImplementedError(f"{self.name}: no ground truth (has_ground_truth is False)")
+
+    def ground_truth_margin(self, support: str) -> float:
+        """Signed margin [m] of :meth:`ground_truth_com` to the hull of
+        :meth:`ground_truth_contacts` (positive inside)."""
+        polygon = geometry.convex_hull(self.ground_truth_contacts(support))
+        return geometry.signed_margin(self.ground_truth_com()[:2], polygon)
 
     @abc.abstractmethod
     def read(self) -> RobotState:

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import geometry, kinematics, nao
+from naoteleop import kinematics, nao
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.robots.base import Robot, RobotState
@@ -549,18 +549,19 @@ class MujocoRobot(Robot):
         T[:3, 3] = self.data.site_xpos[site]
         return T
 
-    def ground_truth_margin(self, support: str) -> float:
-        """Signed margin [m] of MuJoCo's whole-body CoM to the world contact polygon of the
-        supporting soles (their contact points, :func:`naoteleop.nao.sole_polygon`, projected on
-        the floor)."""
+    def ground_truth_contacts(self, support: str) -> FloatArray:
+        """(4 or 8, 2) the supporting soles' contact points (:func:`naoteleop.nao.sole_polygon`)
+        projected on the floor, world frame [m]."""
         sides = ("left", "right") if support == "double" else (support,)
         points = []
         for side in sides:
             T = self.sole_pose(side)
             points.append(nao.sole_polygon(side) @ T[:2, :2].T + T[:2, 3])
-        polygon = geometry.convex_hull(np.vstack(points))
-        com = self.data.subtree_com[self.model.body("torso").id][:2]
-        return geometry.signed_margin(com, polygon)
+        return np.vstack(points)
+
+    def ground_truth_com(self) -> FloatArray:
+        """(3,) MuJoCo's whole-body centre of mass (the torso's subtree) in the world frame [m]."""
+        return np.array(self.data.subtree_com[self.model.body("torso").id])
 
     def floor_contacts(self) -> list[str]:
         """Names of the bodies whose geoms touch the floor now."""
