@@ -23,7 +23,7 @@ EXPERIMENTS_HELP = (
     "run through the whole pipeline: right-arm-raise, left-arm-raise, both-arms, ..."
 )
 DEMO_MOTIONS: tuple[str, ...] = ("right-arm-raise", "both-arms", "left-leg-raise")
-SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb")  # naoteleop.controller.SOLVERS (not imported here)
+SOLVERS: tuple[str, ...] = ("dq", "matrix", "wb", "naoqi")  # naoteleop.controller.SOLVERS (not imported)
 DEMO_SOLVERS: tuple[str, ...] = ("matrix", "dq", "wb")
 DEMO_PRESETS: tuple[str, ...] = ("seed", "low")
 
@@ -71,7 +71,8 @@ def _add_common_run_options(
         "--solver",
         default="dq",
         choices=SOLVERS,
-        help="the seed's per-limb IK dq or matrix (with the static balance), or the whole-body QP wb "
+        help="the seed's per-limb IK dq or matrix (with the static balance), the whole-body QP wb, or "
+        "naoqi: the robot's own Cartesian control, ALMotion.setPositions, with --backend naoqi only "
         "(default: dq)",
     )
     p.add_argument(
@@ -89,6 +90,17 @@ def _add_common_run_options(
         help="damping k of the dq solver [m]",
     )
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder for metrics.json and plots")
+    _add_view_option(p)
+
+
+def _add_view_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--view",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve a live 3-D view of the run at http://127.0.0.1:PORT (another host only when "
+        "named; needs naoteleop[view])",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -120,9 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--source",
         required=True,
-        metavar="PATH|synthetic:NAME",
-        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder) or synthetic:NAME "
-        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand)",
+        metavar="PATH|synthetic:NAME|camera:N",
+        help="a BVH file, a ROS 1 .bag, a ROS 2 bag (.mcap or folder), synthetic:NAME "
+        "(right-arm-raise, left-arm-raise, both-arms, left-leg-raise, right-leg-raise, stand), "
+        "camera:N (a webcam, live) or a video file / image folder (MediaPipe Pose)",
     )
     _add_common_run_options(p_run)
     _add_controller_options(p_run)
@@ -133,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="BAG_DIR",
         help="record a ROS 2 bag: a new folder holding BAG_DIR.mcap and metadata.yaml",
     )
+    _add_camera_options(p_run)
 
     p_replay = sub.add_parser(
         "replay",
@@ -154,6 +168,26 @@ def build_parser() -> argparse.ArgumentParser:
     p_demo.add_argument(
         "--backend", default="mujoco", choices=("kinematic", "mujoco"), help="robot (default: mujoco)"
     )
+    _add_view_option(p_demo)
+
+    p_view = sub.add_parser(
+        "view",
+        help="play a finished run back in the browser (time slider, play/pause)",
+        description="Serve a 3-D view of a finished run: a run folder (its view.npz, written by run, "
+        "replay, demo and experiment) or a bag written by `naoteleop run --record`.",
+    )
+    p_view.add_argument("path", type=Path, metavar="RUN_DIR_OR_BAG")
+    p_view.add_argument(
+        "--serve",
+        default="8080",
+        metavar="[HOST:]PORT",
+        help="where to serve (default: 8080 on 127.0.0.1; another host only when named)",
+    )
+    p_view.add_argument("--start", type=float, default=0.0, metavar="S", help="first slider position [s]")
+    p_view.add_argument(
+        "--for", dest="serve_for", type=float, default=None, metavar="S",
+        help="stop serving after S seconds (default: until Ctrl-C)",
+    )  # fmt: skip
 
     p_export = sub.add_parser(
         "export-tf",
@@ -167,6 +201,13 @@ def build_parser() -> argparse.ArgumentParser:
         "bag_out", type=Path, metavar="OUT", help="OUT.bag (ROS 1) or a new folder (ROS 2 MCAP)"
     )
     p_export.add_argument("--user", type=int, default=1, help="openni user number (default: 1)")
+    p_export.add_argument(
+        "--lead-in",
+        type=_non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="hold the first frame S seconds first (the robot takes the first posture; default 0)",
+    )
     p_export.add_argument(
         "--camera-distance", type=float, default=2.5, metavar="M", help="person to camera [m] (default 2.5)"
     )
@@ -195,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a --listen address other than loopback (the virtual NAO is then reachable "
         "from other machines)",
     )
+    p_virtual.add_argument(
+        "--call-log",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="when stopping, write every call received to FILE (JSON lines: method, arguments, time)",
+    )
     return parser
 
 
@@ -218,6 +266,13 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--user", default=None, help="NAOqi 2.9 user (tcps:// only)")
     p.add_argument("--token", default=None, help="NAOqi 2.9 token or password (tcps:// only)")
     p.add_argument(
+        "--trust-fingerprint",
+        default=None,
+        metavar="SHA256:..",
+        help="trust a tcps:// robot met for the first time if its certificate has this fingerprint "
+        "(then pinned in ~/.config/naoteleop/known_robots, like SSH's known_hosts)",
+    )
+    p.add_argument(
         "--max-speed",
         type=_fraction,
         default=0.3,
@@ -225,6 +280,21 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
         help="cap on NAOqi's fractionMaxSpeed, in (0, 1] (default: 0.3)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_camera_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera sources (camera:N, a video file, an image folder)")
+    g.add_argument(
+        "--preview", action="store_true", help="show the images with the landmarks (needs a display)"
+    )
+    g.add_argument(
+        "--min-visibility",
+        type=_fraction,
+        default=None,
+        metavar="V",
+        help="a landmark counts when MediaPipe's visibility is at least V (default: 0.5)",
+    )
+    g.add_argument("--mirror-image", action="store_true", help="the images are mirrored (a selfie view)")
 
 
 def _progress_printer(label: str, enabled: bool) -> Callable[[int, int], None] | None:
@@ -262,29 +332,74 @@ def _controller_config(args: argparse.Namespace) -> Any:
     )
 
 
+def _check_solver_backend(args: argparse.Namespace) -> None:
+    """``--solver naoqi`` is the robot's own IK: only a NAOqi robot has it."""
+    if getattr(args, "solver", None) == "naoqi" and getattr(args, "backend", None) != "naoqi":
+        raise InvalidInputError(
+            f"--solver naoqi needs --backend naoqi (the robot's own ALMotion.setPositions), "
+            f"not --backend {args.backend}; use --solver matrix or dq there"
+        )
+
+
+def _confirm_fingerprint(presented: str) -> bool:
+    """Ask on an interactive terminal whether to trust a robot's certificate (SSH-style)."""
+    if not (sys.stdin.isatty() and sys.stderr.isatty()):
+        return False
+    sys.stderr.write(
+        f"The robot presents a certificate with fingerprint\n  {presented}\nCompare it with the one "
+        "the robot shows. Trust it and remember it? [y/N] "
+    )
+    sys.stderr.flush()
+    return sys.stdin.readline().strip().lower() in ("y", "yes")
+
+
 def _robot(args: argparse.Namespace) -> Any:
     from naoteleop.robots.base import make_robot
 
+    _check_solver_backend(args)
     if args.backend == "naoqi":
         if not args.url:
             raise InvalidInputError(
                 "--backend naoqi needs --url tcp://HOST:PORT (NAO's default port is 9559)"
             )
         return make_robot(
-            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed
-        )
+            "naoqi", url=args.url, user=args.user, token=args.token, fraction_max_speed=args.max_speed,
+            trust_fingerprint=getattr(args, "trust_fingerprint", None), confirm=_confirm_fingerprint,
+        )  # fmt: skip
     return make_robot(args.backend)
+
+
+def _live_view(args: argparse.Namespace, label: str) -> Any:
+    """The :class:`naoteleop.view.server.LiveView` that ``--view`` asks for (kept in ``args`` so
+    that the runs of one command share it), or None."""
+    spec = getattr(args, "view", None)
+    if spec is None:
+        return None
+    live = getattr(args, "live_view", None)
+    if live is None:
+        from naoteleop import view
+        from naoteleop.view.server import LiveView
+
+        host, port = view.parse_address(spec)
+        live = LiveView(host, port, label=label)
+        args.live_view = live
+        where = "" if view.is_loopback(host) else " (reachable from other machines)"
+        print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
+    return live
 
 
 def teleoperate(
     motion: Any, args: argparse.Namespace, out: Path, label: str, record: Path | None = None
 ) -> Any:
-    """Run ``motion`` with the options of ``args`` and write the report in ``out``; returns the
-    :class:`~naoteleop.runlog.RunLog` with its metrics set."""
+    """Run ``motion`` with the options of ``args`` and write the report in ``out`` (and the
+    view's recording, ``out/view.npz``); returns the :class:`~naoteleop.runlog.RunLog` with its
+    metrics set."""
     from naoteleop import controller, report
+    from naoteleop.view.capture import Recorder, chained
 
     check_out_dir(out)
     config = _controller_config(args)
+    live = _live_view(args, label)
     robot = _robot(args)  # first: a refused connection must not leave an empty bag behind
     recorder = None
     if record is not None:
@@ -295,11 +410,17 @@ def teleoperate(
         except BaseException:
             robot.close()
             raise
+    viewed = Recorder(robot)
+    if live is not None:
+        live.attach(robot, label)
     try:
         options = controller.RunOptions(
-            realtime=args.realtime, progress=_progress_printer(label, not args.quiet), recorder=recorder,
+            realtime=args.realtime,
+            progress=_progress_printer(label, not args.quiet),
+            recorder=recorder,
+            on_tick=chained(viewed, live),
             log_dir=out / "timeseries",  # every tick, one .npy per column (numpy.load)
-        )  # fmt: skip
+        )
         log = controller.run(motion, robot, config, options)
     finally:
         if recorder is not None:
@@ -307,6 +428,7 @@ def teleoperate(
     log.metrics = controller.run_metrics(log)
     log.meta["title"] = label
     report.write_report(log, out)
+    viewed.save(out, {"title": label, "backend": log.meta.get("backend"), "source": motion.source})
     return log
 
 
@@ -317,12 +439,43 @@ def _print_run(label: str, metrics: Mapping[str, Any], out: Path) -> None:
     print(f"report: {out / 'index.html'}")
 
 
-def _run_run(args: argparse.Namespace) -> int:
-    from naoteleop import sources
+def _camera_source(args: argparse.Namespace) -> Any:
+    """A camera spec's source: a live :class:`CameraFeed` for ``camera:N`` (and for a video or
+    folder with --realtime), else the recorded clip as a Motion."""
+    from naoteleop.sources import camera
 
-    motion = sources.open_source(args.source)
+    defaults = camera.CameraOptions()
+    options = camera.CameraOptions(
+        min_visibility=defaults.min_visibility if args.min_visibility is None else args.min_visibility,
+        mirror_image=args.mirror_image,
+    )
+    live = str(args.source).startswith("camera:") or args.realtime
+    if not live:
+        if args.preview:
+            raise InvalidInputError("--preview shows a live run: add --realtime for a video or folder")
+        return camera.load_camera(args.source, options)
+    on_frame = None
+    if args.preview:
+        from naoteleop.sources.camera.preview import Preview
+
+        on_frame = Preview(str(args.source)).show
+    return camera.CameraFeed(args.source, options, on_frame=on_frame)
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
+    from naoteleop import sources
+    from naoteleop.sources.camera.capture import is_camera_spec
+
     spec = str(args.source)
-    label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
+    camera_spec = is_camera_spec(spec)
+    if not camera_spec and (args.preview or args.min_visibility is not None or args.mirror_image):
+        raise InvalidInputError("--preview, --min-visibility and --mirror-image are for camera sources")
+    motion = _camera_source(args) if camera_spec else sources.open_source(args.source)
+    if spec.startswith("camera:"):
+        label = spec.replace(":", "")
+    else:
+        label = spec.split(":", 1)[1] if spec.startswith("synthetic:") else Path(spec).stem
     out = args.out if args.out is not None else Path("out") / f"{label}-{args.solver}"
     metrics = teleoperate(motion, args, out, label, record=args.record).metrics
     _print_run(label, metrics, out)
@@ -332,6 +485,7 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_replay(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import sources
 
     # one reader for every bag (naoteleop's own, cut short by a killed run or not, and any other
@@ -357,11 +511,13 @@ def _run_demo(args: argparse.Namespace) -> int:
         run_args = argparse.Namespace(
             solver=solver, gain=None, damping=None, preset=preset_name, rate=100.0, realtime=False,
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
-            max_speed=0.3, quiet=True, backend=args.backend,
+            max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
+            live_view=getattr(args, "live_view", None),
         )  # fmt: skip
         log = teleoperate(
             sources.synthetic(motion_name), run_args, args.out / name, name, record=args.out / name / "bag"
         )  # each run's bag beside its report: open it in Foxglove, or `naoteleop replay` it
+        args.live_view = getattr(run_args, "live_view", None)
         runs.append((name, log.metrics))
         motion_runs.setdefault(motion_name, []).append((f"{solver}-{preset_name}", log))
     figures = []
@@ -396,8 +552,14 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
+    _check_solver_backend(args)
     from naoteleop import experiments, report, sources
 
+    if args.view is not None and args.name in experiments.EXPERIMENTS:
+        raise InvalidInputError(
+            f"--view: the scripted balance experiments ({', '.join(experiments.EXPERIMENTS)}) have no "
+            "live view; it shows the motions run through the controller (right-arm-raise, both-arms, ...)"
+        )
     if args.name not in experiments.EXPERIMENTS and args.name in sources.SYNTHETIC_MOTIONS:
         out = args.out if args.out is not None else Path("out") / args.name
         run_args = argparse.Namespace(
@@ -422,6 +584,29 @@ def _run_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_view(args: argparse.Namespace) -> int:
+    from naoteleop import view
+    from naoteleop.view import capture
+    from naoteleop.view.server import Player
+
+    host, port = view.parse_address(args.serve)
+    snapshots, meta = capture.load(args.path)
+    label = str(meta.get("title") or args.path.name)
+    player = Player(snapshots, label, host, port, start_s=args.start)
+    where = "" if view.is_loopback(host) else " (reachable from other machines)"
+    print(
+        f"view: {player.url}{where} ({len(snapshots)} frames, {snapshots[-1].t:.1f} s); Ctrl-C stops",
+        flush=True,
+    )
+    try:
+        deadline = None if args.serve_for is None else time.monotonic() + args.serve_for
+        while deadline is None or time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        player.close()
+    return 0
+
+
 def _run_export_tf(args: argparse.Namespace) -> int:
     from naoteleop import sources
     from naoteleop.sources.bag import write_tf_bag
@@ -429,7 +614,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
     out = Path(args.bag_out)
     if out.exists():
         raise InvalidInputError(f"{out} exists: choose a new name (nothing written)")
-    motion = sources.open_source(args.source)
+    from naoteleop.ros.tools import with_lead_in
+
+    motion = with_lead_in(sources.open_source(args.source), args.lead_in)
     out.parent.mkdir(parents=True, exist_ok=True)
     distance, height = args.camera_distance, args.camera_height
     write_tf_bag(out, motion, user=args.user, camera_distance=distance, camera_height=height)
@@ -440,7 +627,9 @@ def _run_export_tf(args: argparse.Namespace) -> int:
 def _run_virtual_nao(args: argparse.Namespace) -> int:
     from naoteleop.robots import virtual_nao
 
-    virtual_nao.serve(listen=args.listen, physics=args.physics, allow_remote=args.allow_remote)
+    virtual_nao.serve(
+        listen=args.listen, physics=args.physics, allow_remote=args.allow_remote, call_log=args.call_log
+    )
     return 0
 
 
@@ -450,13 +639,24 @@ COMMANDS = {
     "demo": _run_demo,
     "experiment": _run_experiment,
     "virtual-nao": _run_virtual_nao,
+    "view": _run_view,
     "export-tf": _run_export_tf,
 }
 
 
 def _is_bag(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
     text = str(source)
-    return not text.startswith("synthetic:") and (text.endswith((".bag", ".mcap")) or Path(text).is_dir())
+    if text.startswith("synthetic:") or is_camera_spec(text):
+        return False
+    return text.endswith((".bag", ".mcap")) or Path(text).is_dir()
+
+
+def _is_camera(source: object) -> bool:
+    from naoteleop.sources.camera.capture import is_camera_spec
+
+    return is_camera_spec(str(source))
 
 
 def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
@@ -476,8 +676,14 @@ def required_extras(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("report", f"naoteleop {args.command}'s report (plots)"))
     if args.command == "replay" or (args.command == "run" and _is_bag(args.source)):
         needs.append(("bag", "reading a ROS bag"))
+    if args.command == "run" and _is_camera(args.source):
+        needs.append(("camera", "a camera source (MediaPipe Pose)"))
     if getattr(args, "record", None) is not None:
         needs.append(("bag", "--record"))
+    if getattr(args, "view", None) is not None or args.command == "view":
+        needs.append(("view", "the browser view"))
+    if args.command == "view" and _is_bag(args.path):
+        needs.append(("bag", "reading a ROS bag"))
     if args.command == "export-tf":
         needs.append(("bag", "writing a ROS bag"))
     return needs
@@ -521,6 +727,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"naoteleop {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        live = getattr(args, "live_view", None)
+        if live is not None:
+            live.close()
 
 
 if __name__ == "__main__":

@@ -14,9 +14,17 @@ Safety is the controller's, not the backend's:
   joint's velocity limit (a rate limit against the previous command); L/RHipYawPitch are equal;
 * tracking loss (no valid frame) holds the last posture; after ``loss_timeout_s`` the robot eases
   to the safe posture (StandInit, double support) until tracking comes back;
-* the run loop (:mod:`naoteleop.session`, :func:`run` re-exported here) wakes the robot before
-  reading the posture it starts from and always ends by easing to the safe posture, whatever
-  stopped it.
+* :func:`run` wakes the robot before reading the posture it starts from, and always ends by
+  easing to the safe posture, whatever stopped it (end of input, Ctrl-C, a backend error): on
+  one foot the balance first puts the other foot down; on a robot that can fall the balance then
+  keeps holding the legs while the rest eases to StandInit; then it closes the backend (a real
+  robot then rests). Every phase moves the robot through one :func:`drive` step.
+* the run log streams to ``RunOptions.log_dir`` (:class:`naoteleop.runlog.RunLogWriter`): the
+  memory a run needs does not grow with its length.
+
+This module is over 500 lines: the run loop (:func:`run`, :func:`drive`, getting ready, the safe
+stop) still lives beside the tick while the live-input, browser-view and NAOqi work land in it;
+it is the next thing to move to a module of its own.
 
 Gains: :data:`PRESETS` keep the seed's K (10 /s, and 3 /s for the low-gain set) with the damping
 k = 0.01 m; README.md ("Gains") says why, with the measurements.
@@ -24,27 +32,37 @@ k = 0.01 m; README.md ("Gains") says why, with the measurements.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from pathlib import Path
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao, safety, wholebody
-from naoteleop.errors import InvalidInputError, UnknownNameError
+from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
-from naoteleop.robots.base import RobotState
+from naoteleop.robots.base import Robot, RobotState
+from naoteleop.runlog import RunLog, RunLogWriter
+from naoteleop.skeleton import Motion, SkeletonFrame
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 LEG_CHAINS: tuple[str, ...] = ("LLeg", "RLeg")
 JOINT_NAMES: tuple[str, ...] = nao.BODY_JOINTS
 
-Solver = Literal["dq", "matrix", "wb"]
-SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb")
+ROBOT_SOLVER: Literal["naoqi"] = "naoqi"
+"""The solver that leaves the arms' IK to the robot (``ALMotion.setPositions``); naoteleop's own
+matrix IK then serves where the controller still needs one (the ready posture, the legs)."""
+
+Solver = Literal["dq", "matrix", "wb", "naoqi"]
+SOLVERS: tuple[Solver, ...] = (*ik.SOLVERS, "wb", ROBOT_SOLVER)
 """The control solvers: the seed's per-limb ``dq`` and ``matrix`` (with the static balance on the
-legs) and the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem)."""
+legs), the whole-body QP ``wb`` (:mod:`naoteleop.wholebody`: all joints in one problem), and
+``naoqi``, the robot's own Cartesian control for the arms (with the static balance on the legs)."""
 
 PRESETS: dict[str, dict[str, tuple[float, float]]] = {
     # name: {solver: (gain K [1/s], damping k [m])}; wb's damping is its QP's own (not k)
@@ -63,9 +81,16 @@ def check_solver(solver: str) -> None:
 SAFE_POSTURE: dict[str, float] = dict(nao.STAND_INIT)
 
 
+def own_solver(solver: str) -> str:
+    """The IK method (or preset entry) naoteleop itself uses for ``solver``: ``"matrix"`` for the
+    robot's own IK, the solver itself otherwise."""
+    return "matrix" if solver == ROBOT_SOLVER else solver
+
+
 def preset(name: str, solver: str) -> tuple[float, float]:
     """(gain, damping) of a preset for a solver."""
     check_solver(solver)
+    solver = own_solver(solver)
     if name not in PRESETS:
         raise UnknownNameError("gain preset", name, PRESETS)
     return PRESETS[name][solver]
@@ -76,7 +101,9 @@ class ControllerConfig:
     """Options of the controller.
 
     Attributes:
-        solver: ``"dq"``, ``"matrix"`` or ``"wb"`` (see :data:`SOLVERS`).
+        solver: ``"dq"``, ``"matrix"``, ``"wb"`` (see :data:`SOLVERS`) or ``"naoqi"`` (the arms'
+            targets go to the robot's own Cartesian control, a backend with ``set_positions``;
+            the legs keep the balance).
         gain: K [1/s]; ``None`` = the ``preset``'s.
         damping: k [m] of the dq solver; ``None`` = the ``preset``'s.
         preset: ``"seed"`` or ``"low"`` (see :data:`PRESETS`).
@@ -115,6 +142,14 @@ class ControllerConfig:
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"controller option {name} must be >= 0, got {value}")
+
+    @property
+    def ik_solver(self) -> ik.Method:
+        """The per-limb IK method naoteleop runs where it needs one (the ready posture, the legs,
+        the balance): ``"matrix"`` for ``naoqi`` (:func:`own_solver`), ``"dq"`` for ``wb``."""
+        if self.solver == "wb":
+            return "dq"
+        return "dq" if own_solver(self.solver) == "dq" else "matrix"
 
     @property
     def dt(self) -> float:
@@ -169,7 +204,7 @@ class Controller:
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
         # the per-limb IK law (the wb solver's reachable targets and ready posture use dq)
-        self.ik_method: ik.Method = "dq" if config.solver == "wb" else config.solver
+        self.ik_method: ik.Method = config.ik_solver
         if config.solver == "wb":
             self.wholebody = wholebody.WholeBody(
                 self.q,
@@ -284,7 +319,8 @@ class Controller:
         """The next command (J,) [rad] in :data:`JOINT_NAMES` order, and what was decided."""
         cfg = self.config
         lost_for = t - self.last_valid_t
-        measured = self.measured_angles(state)
+        # the balance feeds back the measured angles; wb plans on its own last command
+        measured: Mapping[str, float] = self.measured_angles(state) if self.wholebody is None else {}
         desired = self.q.copy()
         if self.frame is None or lost_for > cfg.loss_timeout_s:
             mode = "ease"
@@ -306,13 +342,21 @@ class Controller:
             # the freshest frame's targets carried forward by their velocity for up to one frame
             # period (frames come at 30 Hz, ticks at 100 Hz): the goal of this tick
             ahead = min(max(t - self.frame_t, 0.0), self.frame_period)
+            # a slow link (the backend measured replies later than a tick): aim where the target
+            # will be when the command arrives and its effect is read back
+            latency = float(state.extra.get("latency_s", 0.0))
+            lead = min(latency, MAX_LEAD_S) if math.isfinite(latency) and latency > 0.0 else 0.0
             hand_velocities = {}
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal
+                goal = goal + v * lead
                 hand_velocities[chain] = v
+                if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
+                    desired[idx] = [measured[n] for n in nao.joint_names(chain)]
+                    continue
                 if self.wholebody is not None:
                     continue
                 desired[idx] = ik.step(
@@ -467,19 +511,461 @@ class Controller:
         return bool(np.max(error) <= tolerance_rad)
 
 
-# --- The run loop lives in naoteleop.session ----------------------------------------------------
+# --- The run loop ----------------------------------------------------------------------------
 
+
+@dataclass
+class RunOptions:
+    """How :func:`run` drives a backend.
+
+    Attributes:
+        realtime: keep to the wall clock (always true for a robot that is not simulated).
+        tail_s: keep running this long after the last frame (the robot settles) [s].
+        ready_s: at most this long to take the first frame's posture before the clip starts
+            (not logged) [s].
+        stop_ease_s: at most this long easing to the safe posture at the end [s].
+        progress: a callback (done, total) called about 10 times a second, or None.
+        recorder: a :class:`naoteleop.record.BagRecorder` or None.
+        log_dir: stream every tick's columns there (:class:`naoteleop.runlog.RunLogWriter`: one
+            ``.npy`` per column), or None (running statistics and the decimated copy only).
+        on_tick: called after each tick with a :class:`TickEvent` (on the control thread: it must
+            return at once and copy what it keeps; :mod:`naoteleop.view` takes a snapshot at a
+            capped rate), or None.
+    """
+
+    realtime: bool = False
+    tail_s: float = 0.5
+    ready_s: float = 4.0
+    stop_ease_s: float = 6.0
+    progress: Callable[[int, int], None] | None = None
+    recorder: Any = None
+    on_tick: Callable[[TickEvent], None] | None = None
+    log_dir: Path | str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TickEvent:
+    """One tick as :attr:`RunOptions.on_tick` sees it: references, not copies (read, do not keep).
+
+    Attributes:
+        t: run time [s]; tick_us: the tick's compute time [us].
+        controller, info, state: the controller, what the tick decided, the state read after it.
+        measured: (J,) measured angles, :data:`JOINT_NAMES` order [rad].
+        motion, frame_index: the clip and the index of the freshest frame not later than ``t``;
+            for a live :class:`FrameFeed`, None and the feed's sequence number.
+        skeleton: the freshest skeleton frame taken (a live feed's; None for a clip: see motion).
+    """
+
+    t: float
+    tick_us: float
+    controller: Controller
+    info: TickInfo
+    state: RobotState
+    measured: FloatArray
+    motion: Motion | None
+    frame_index: int
+    skeleton: SkeletonFrame | None = None
+
+
+NAN3 = np.full(3, np.nan)
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
+MAX_LEAD_S = 0.5
+"""At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
 
-_SESSION_NAMES = ("run", "RunOptions", "run_metrics", "violations", "NAN3")
+
+class FrameFeed(Protocol):
+    """A live skeleton source for :func:`run` (a camera, ...): frames arrive on their own clock,
+    and each tick takes the freshest one (the run keeps to the wall clock).
+
+    Attributes:
+        source: what it reads (``"camera:0"``, a file), for the run's metadata.
+    """
+
+    source: str
+
+    def start(self) -> None:
+        """Open the device and start producing frames (raises a NaoTeleopError if it cannot)."""
+
+    def latest(self) -> tuple[int, SkeletonFrame] | None:
+        """The freshest frame and its sequence number (increasing by one per frame produced), or
+        None before the first one. Frame times [s] count from the feed's start."""
+
+    def finished(self) -> bool:
+        """True once no frame will come any more (end of a video, a closed device)."""
+
+    def stop(self) -> None:
+        """Stop producing frames and release the device (idempotent)."""
+
+    def stats(self) -> dict[str, Any]:
+        """Counts for the run's metadata (images captured, dropped, ...)."""
 
 
-def __getattr__(name: str) -> Any:
-    """The run loop's names (:func:`naoteleop.session.run`, ``RunOptions``, ``run_metrics``,
-    ``violations``) are importable from here as before; looked up on use, because the session
-    module imports this one."""
-    if name in _SESSION_NAMES:
-        from naoteleop import session
+def run(
+    motion: Motion | FrameFeed, robot: Robot, config: ControllerConfig, options: RunOptions | None = None
+) -> RunLog:
+    """Teleoperate ``robot`` with ``motion`` and return the per-tick log (metrics not yet set).
 
-        return getattr(session, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    The frames of a :class:`Motion` are fed at their timestamps relative to the first one; each tick
+    takes the freshest frame not later than its time. A :class:`FrameFeed` runs on the wall clock
+    until it is finished (plus ``tail_s``) or Ctrl-C (which ends a live run as the end of a clip
+    does: safely, with a log); each tick takes its freshest frame. Frames
+    that no tick took count as ``dropped_frames``. A backend error stops the run safely and is
+    re-raised.
+    """
+    opts = options or RunOptions()
+    if isinstance(motion, Motion):
+        if len(motion) == 0:
+            raise InvalidInputError(f"{motion.source or 'the motion'}: no frames to run")
+        return _run(motion, None, robot, config, opts)
+    motion.start()
+    try:
+        return _run(None, motion, robot, config, opts)
+    finally:
+        motion.stop()
+
+
+def _run(
+    motion: Motion | None, feed: FrameFeed | None, robot: Robot, config: ControllerConfig, opts: RunOptions
+) -> RunLog:
+    realtime = opts.realtime or not robot.simulated or feed is not None
+    robot_ik = config.solver == ROBOT_SOLVER
+    if robot_ik and not callable(getattr(robot, "set_positions", None)):
+        robot.close()
+        raise InvalidInputError(
+            f"solver {ROBOT_SOLVER!r} needs a robot with its own Cartesian control (--backend naoqi), "
+            f"not {robot.name!r}"
+        )
+    dt = config.dt
+    if motion is not None:
+        times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
+        n_ticks = math.floor((times[-1] + opts.tail_s) / dt) + 1
+    else:
+        times, n_ticks = np.zeros(0), 0
+    seq = -1  # the feed's last frame taken
+    taken_frame: SkeletonFrame | None = None
+    end_tick: int | None = None  # the feed's last tick (finished + tail)
+    controller: Controller | None = None
+    stop_error: BackendError | None = None
+    writer = RunLogWriter(JOINT_NAMES, nao.CHAINS, opts.log_dir)
+    counter = safety.ViolationCounter(JOINT_NAMES, dt)
+    imitation = _ErrorStats()
+    max_clearance = 0.0
+    pacer = Pacer(realtime, dt)
+    stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0, "fell": False}
+    next_frame = 0
+    last_progress = 0.0
+    wall0 = time.perf_counter()
+    try:
+        robot.wake_up()  # first: the controller starts from the woken posture, read after it
+        state = robot.read()
+        controller = Controller(config, state.angles, has_imu=robot.has_imu)
+        state = _get_ready(robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state)
+        wall0 = time.perf_counter()
+        pacer.restart()
+        for k in itertools.count():
+            if motion is not None and k >= n_ticks:
+                break
+            t = k * dt
+            t0 = time.perf_counter_ns()
+            fresh: SkeletonFrame | None = None
+            if motion is not None:  # the freshest frame not later than t; older ones are dropped
+                last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
+                if last >= next_frame:
+                    stats["dropped_frames"] += last - next_frame
+                    fresh = motion.frame(last)
+                    next_frame = last + 1
+            elif feed is not None:
+                try:
+                    taken = feed.latest()
+                except KeyboardInterrupt:
+                    break  # Ctrl-C ends a live run like the end of a clip
+                if taken is not None and taken[0] > seq:
+                    stats["dropped_frames"] += taken[0] - seq - 1 if seq >= 0 else 0
+                    seq, fresh = taken
+                    taken_frame = fresh
+                if end_tick is None and feed.finished():
+                    end_tick = k + int(opts.tail_s / dt)
+                if end_tick is not None and k >= end_tick:
+                    break
+            if fresh is not None:
+                controller.observe(t, controller.retargeter.update(fresh))
+            command, info = controller.tick(t, state)
+            tick_us = (time.perf_counter_ns() - t0) / 1e3
+            angles = dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+            if robot_ik and info.mode != "ease" and info.targets:  # the arms: ALMotion.setPositions
+                for chain in ARM_CHAINS:
+                    for name in nao.joint_names(chain):
+                        del angles[name]
+                robot.set_positions({c: info.targets[c] for c in ARM_CHAINS})  # type: ignore[attr-defined]
+            try:
+                state = drive(robot, angles, pacer)
+            except KeyboardInterrupt:
+                if feed is None:
+                    raise
+                break  # Ctrl-C (mostly lands in the wait) ends a live run like the end of a clip
+            stats["lost_ticks"] += info.mode != "track"
+            stats["eased_ticks"] += info.mode == "ease"
+            stats["fell"] = stats["fell"] or state.fell
+            readings = controller.measured_angles(state)
+            measured = np.array([readings[n] for n in JOINT_NAMES])
+            counter.add(command[None], measured[None])
+            max_clearance = max(max_clearance, _foot_clearance(state, readings, info.support))
+            tracking = info.mode == "track"
+            body = kinematics.body_fk(readings)
+            reached = {chain: body.effector(chain)[:3, 3] for chain in nao.CHAINS}
+            # errors count only while tracking: a held or eased posture has no target
+            targets = {c: info.targets[c] if tracking and c in info.targets else NAN3 for c in nao.CHAINS}
+            if tracking:
+                for chain in ARM_CHAINS:
+                    raw = controller.raw_points.get(chain)
+                    if raw is not None:
+                        imitation.add(chain, float(np.linalg.norm(reached[chain] - raw)))
+            writer.add(
+                t, command, measured, info.support, info.com_xy, info.polygon, info.com_margin_m,
+                state.tilt_deg, tick_us, targets, reached,
+            )  # fmt: skip
+            if opts.on_tick is not None:
+                index, latest = (last, None) if motion is not None else (seq, taken_frame)
+                opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, index, latest))
+            if opts.recorder is not None:
+                _record_tick(opts.recorder, t, motion, fresh, info, command, measured)
+            if (
+                opts.progress is not None
+                and motion is not None
+                and (time.perf_counter() - last_progress > 0.1 or k == n_ticks - 1)
+            ):  # a live feed has no end to show progress toward
+                last_progress = time.perf_counter()
+                opts.progress(k + 1, n_ticks)
+            if stats["fell"] and robot.simulated:
+                break
+    finally:
+        if controller is None:  # failed while waking up: nothing was commanded
+            robot.close()
+        else:
+            stop_error = _stop_safely(robot, controller, opts, pacer, state)
+        log = writer.finish()
+    if stop_error is not None:  # the run went well, the link was lost while stopping: say it
+        raise stop_error
+    gain, damping = config.gains
+    counts = counter.result()
+    ticks = log.summary["frames"] if log.summary else len(log.times)
+    if feed is not None:
+        stats.update(feed.stats())
+    log.meta = {
+        "source": motion.source if motion is not None else feed.source if feed is not None else "",
+        "backend": robot.name,
+        "solver": config.solver,
+        "gain": gain,
+        "damping": damping,
+        "preset": config.preset,
+        "rate_hz": config.rate_hz,
+        "feed_forward": config.feed_forward,
+        "realtime": realtime,
+        "wall_s": time.perf_counter() - wall0,
+        **stats,
+        "limit_violations": counts.limit,
+        "velocity_violations": counts.velocity,
+        "max_foot_clearance_m": max_clearance,
+        "safety_interventions": controller.interventions if controller is not None else 0,
+        "tracked_fraction": 1.0 - stats["lost_ticks"] / max(ticks, 1),
+        "imitation_error": imitation.summary(),
+        "dt": dt,
+    }
+    return log
+
+
+def _foot_clearance(state: RobotState, angles: Mapping[str, float], support: str) -> float:
+    """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
+    else from FK with the supporting sole flat on the floor (the left one in double support)."""
+    if "left_sole_height_m" in state.extra and "right_sole_height_m" in state.extra:
+        return max(float(state.extra["left_sole_height_m"]), float(state.extra["right_sole_height_m"]))
+    return max(balance.sole_clearances(angles, support).values())
+
+
+def run_metrics(log: RunLog) -> dict[str, Any]:
+    """The run's ``metrics.json`` content (:func:`naoteleop.report.compute_metrics` plus the run's
+    own counts)."""
+    from naoteleop import report
+
+    keys = (
+        "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
+        "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
+        "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
+    )  # fmt: skip
+    return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
+
+
+def violations(log: RunLog, dt: float) -> dict[str, int]:
+    """:func:`naoteleop.safety.count_violations` of a log, as metrics."""
+    counts = safety.count_violations(log.joint_names, log.commanded, log.measured, dt)
+    return {"limit_violations": counts.limit, "velocity_violations": counts.velocity}
+
+
+def _first_frames(motion: Motion | None, feed: FrameFeed | None, wait_s: float) -> Iterator[SkeletonFrame]:
+    """The frames :func:`_get_ready` may take the start posture from: a motion's first 30; a
+    feed's frames as they come, for at most ``wait_s`` [s] (a person may not be in view yet)."""
+    if motion is not None:
+        yield from (motion.frame(i) for i in range(min(len(motion), 30)))
+        return
+    if feed is None:
+        return
+    seq, deadline = -1, time.perf_counter() + wait_s
+    while time.perf_counter() < deadline and not feed.finished():
+        taken = feed.latest()
+        if taken is not None and taken[0] > seq:
+            seq = taken[0]
+            yield taken[1]
+        else:
+            time.sleep(0.005)
+
+
+def _get_ready(
+    robot: Robot,
+    controller: Controller,
+    frames: Iterable[SkeletonFrame],
+    opts: RunOptions,
+    pacer: Pacer,
+    state: RobotState,
+) -> RobotState:
+    """Before the clip: move (easing speed) to the posture of the first valid frame, so that
+    tracking does not start with a jump; bounded by ``opts.ready_s``."""
+    first = None
+    for frame in frames:
+        candidate = controller.retargeter.update(frame)
+        if all(candidate.is_chain_valid(c) for c in ARM_CHAINS):
+            first = candidate
+            break
+    controller.retargeter.reset()
+    if first is None:
+        return state
+    goal = controller.ready_posture(first)
+    pacer.restart()
+    for _ in range(int(opts.ready_s / pacer.dt)):
+        if np.max(np.abs(controller.q - goal)) < 1e-3:
+            break
+        command, _ = controller.move_toward(goal, state)
+        state = drive(robot, _named(command), pacer)
+    return state
+
+
+def _record_tick(
+    recorder: Any,
+    t: float,
+    motion: Motion | None,
+    frame: SkeletonFrame | None,
+    info: TickInfo,
+    command: FloatArray,
+    measured: FloatArray,
+) -> None:
+    if frame is not None:  # at its own time (from the clip's start): replays agree
+        frame_t = frame.time - (float(motion.times[0]) if motion is not None else 0.0)
+        names = tuple(frame.valid) or tuple(frame.joints)
+        positions = np.array([frame.joints.get(n, NAN3) for n in names], dtype=float)
+        valid = np.array([frame.is_valid(n) for n in names], dtype=bool)
+        recorder.write_skeleton(frame_t, names, np.where(valid[:, None], positions, 0.0), valid)
+    if info.targets:
+        recorder.write_targets(t, info.targets)
+    recorder.write_support(t, info.support, info.polygon if len(info.polygon) else None)
+    recorder.write_joints(t, "/joint_commands", JOINT_NAMES, command)
+    recorder.write_joints(t, "/joint_states", JOINT_NAMES, measured)
+
+
+def _stop_safely(
+    robot: Robot, controller: Controller, opts: RunOptions, pacer: Pacer | bool, state: RobotState
+) -> BackendError | None:
+    """Bring the robot to the safe posture (at most ``opts.stop_ease_s`` per stage), then close
+    the backend.
+
+    On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
+    straight to StandInit from single support falls); then, on a robot that can fall, the arms
+    and head ease to StandInit while the balance keeps holding the legs in double support (easing
+    the legs to StandInit's joint angles after a step ignores where the foot landed: the MuJoCo
+    NAO then falls over within a second; the old stop never read the robot while easing, so no
+    test saw it). Elsewhere (or without the balance) every joint eases to StandInit. A lost
+    connection ends the easing: the backend's own close() handles what it can, and the error is
+    returned (:func:`run` raises it when nothing else went wrong first). ``pacer`` may be a bool
+    (realtime or not) for callers with no pacer of their own.
+    """
+    if isinstance(pacer, bool):
+        pacer = Pacer(pacer, controller.config.dt)
+    try:
+        budget = int(opts.stop_ease_s / pacer.dt)
+        pacer.restart()
+        balancer = controller.balancer
+        if balancer is not None:
+            for _ in range(budget):
+                if balancer.support == "double" and balancer.phase == "stand":
+                    break
+                command, _ = controller.move_toward(controller.q, state)  # legs: balance only
+                state = drive(robot, _named(command), pacer)
+        hold_legs = balancer is not None and robot.can_fall
+        for _ in range(budget):
+            if balancer is None or not hold_legs:
+                if controller.at_safe_posture():
+                    break
+                command = controller.ease_step()
+            else:  # the balance keeps the legs under the CoM while the rest eases to StandInit
+                if controller.at_safe_posture(legs=False) and balancer.phase == "stand":
+                    break
+                command, _ = controller.move_toward(controller.safe, state)
+            state = drive(robot, _named(command), pacer)
+    except BackendError as exc:
+        return exc  # the connection is gone: the backend's own close() handles the robot
+    finally:
+        robot.close()
+    return None
+
+
+def _named(command: FloatArray) -> dict[str, float]:
+    """{joint: rad} of a (J,) command in :data:`JOINT_NAMES` order."""
+    return dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+
+
+class Pacer:
+    """Keeps a loop to the wall clock (``realtime``) or lets it run as fast as it can."""
+
+    def __init__(self, realtime: bool, dt: float) -> None:
+        self.realtime = realtime
+        self.dt = dt
+        self._deadline = time.perf_counter() + dt
+
+    def restart(self) -> None:
+        """The next :meth:`wait` ends one period from now."""
+        self._deadline = time.perf_counter() + self.dt
+
+    def wait(self) -> None:
+        """Sleep until the end of this period (realtime only); the next period starts then."""
+        if self.realtime:
+            delay = self._deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        self._deadline += self.dt
+
+
+def drive(robot: Robot, angles: Mapping[str, float], pacer: Pacer) -> RobotState:
+    """One step of the robot, the same in every phase of a run: send ``angles`` {joint: rad},
+    keep to the clock, let one period pass, and return what the robot reads then."""
+    robot.command(angles)
+    pacer.wait()
+    robot.advance(pacer.dt)
+    return robot.read()
+
+
+class _ErrorStats:
+    """Running rms and max of a distance per chain (constant memory)."""
+
+    def __init__(self) -> None:
+        self._sq: dict[str, float] = {}
+        self._count: dict[str, int] = {}
+        self._max: dict[str, float] = {}
+
+    def add(self, chain: str, error_m: float) -> None:
+        self._sq[chain] = self._sq.get(chain, 0.0) + error_m * error_m
+        self._count[chain] = self._count.get(chain, 0) + 1
+        self._max[chain] = max(self._max.get(chain, -math.inf), error_m)
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        return {
+            chain: {"rms_error_m": math.sqrt(self._sq[chain] / n), "max_error_m": self._max[chain]}
+            for chain, n in self._count.items()
+        }

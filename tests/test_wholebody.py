@@ -5,6 +5,8 @@ the HipYawPitch pair, support switches, and the controller running it."""
 from __future__ import annotations
 
 import itertools
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +247,34 @@ def test_solver_choices_agree() -> None:
     assert "wb" in cli.DEMO_SOLVERS
     with pytest.raises(controller.UnknownNameError, match="wb"):
         controller.ControllerConfig(solver="qp")
+
+
+def test_cli_runs_wb_on_the_mujoco_nao(tmp_path: Path) -> None:
+    """`naoteleop run --solver wb` on the physics NAO: a one-leg stand, no fall, no violation."""
+    from naoteleop import cli
+
+    out = tmp_path / "run"
+    code = cli.main(
+        ["run", "--source", "synthetic:left-leg-raise", "--backend", "mujoco", "--solver", "wb",
+         "--out", str(out), "--quiet"]
+    )  # fmt: skip
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["solver"] == "wb"
+    assert metrics["fell"] is False
+    assert metrics["limit_violations"] == 0 and metrics["velocity_violations"] == 0
+    assert metrics["max_foot_clearance_m"] > 0.015
+
+
+def test_experiment_right_leg_raise_with_wb_on_mujoco(tmp_path: Path) -> None:
+    """The scripted balance experiment through WholeBodyBalancer: the physics CoM stays inside the
+    support sole, the swing sole 3 cm up for 1.5 s, the seed's phases in order."""
+    from naoteleop.experiments import run_experiment
+
+    m = run_experiment("right-leg-raise", backend="mujoco", solver="wb", out_dir=tmp_path)
+    assert not m["fell"]
+    assert m["swing_above_3cm_s"] >= 1.5 and m["single_support_s"] >= 1.5
+    assert m["min_com_margin_m"] > 0.005  # the simulator's CoM against the world contact polygon
+    assert m["max_torso_tilt_deg"] < 10.0
+    assert m["limit_violations"] == 0 and m["rate_violations"] == 0
+    assert m["phases"] == ["stand", "shift", "single", "land", "recenter", "stand"]
