@@ -877,8 +877,9 @@ def _stop_safely(
     the backend.
 
     On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
-    straight to StandInit from single support falls); then, on a robot that can fall, the arms
-    and head ease to StandInit while the balance keeps holding the legs in double support (easing
+    straight to StandInit from single support falls); then, on a robot that can fall and has
+    stood on one foot during the run, the arms and head ease to StandInit while the balance keeps
+    holding the legs in double support (easing
     the legs to StandInit's joint angles after a step ignores where the foot landed: the MuJoCo
     NAO then falls over within a second; the old stop never read the robot while easing, so no
     test saw it). Elsewhere (or without the balance) every joint eases to StandInit. A lost
@@ -898,7 +899,7 @@ def _stop_safely(
                     break
                 command, _ = controller.move_toward(controller.q, state)  # legs: balance only
                 state = drive(robot, _named(command), pacer)
-        hold_legs = balancer is not None and robot.can_fall
+        hold_legs = balancer is not None and balancer.stepped and robot.can_fall
         for _ in range(budget):
             if balancer is None or not hold_legs:
                 if controller.at_safe_posture():

@@ -176,6 +176,7 @@ class Balancer:
     swing_offset: FloatArray
     tilt_correction: FloatArray
     tilt_filtered: FloatArray | None
+    stepped: bool
 
     def __init__(
         self,
@@ -239,6 +240,7 @@ class Balancer:
         nominal ones; the torso inclination they imply (with the soles flat) is the one kept.
         """
         self.state = SupportState()
+        self.stepped = False  # a foot has left the floor since the reset
         self.q = {
             side: np.clip(leg_q(side, angles), self._lower[side], self._upper[side]) for side in self._names
         }
@@ -318,6 +320,7 @@ class Balancer:
             shift_tolerance_m=self.shift_tolerance_m,
         )
         support = self.state.support
+        self.stepped = self.stepped or support != "double"
         frame_side = "left" if support == "double" else support
 
         # CoM target, relative to the frame sole
