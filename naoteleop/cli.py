@@ -431,6 +431,7 @@ def teleoperate(
             progress=_progress_printer(label, not args.quiet),
             recorder=recorder,
             on_tick=chained(viewed, live),
+            log_dir=out / "timeseries",  # every tick, one .npy per column (numpy.load)
         )
         log = controller.run(motion, robot, config, options)
     finally:

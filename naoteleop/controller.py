@@ -16,18 +16,18 @@ Safety is the controller's, not the backend's:
   to the safe posture (StandInit, double support) until tracking comes back;
 * :func:`run` wakes the robot before reading the posture it starts from, and always ends by
   easing to the safe posture, whatever stopped it (end of input, Ctrl-C, a backend error): on
-  one foot the balance first puts the other foot down; then it closes the backend (a real robot
-  then rests).
+  one foot the balance first puts the other foot down; on a robot that can fall the balance then
+  keeps holding the legs while the rest eases to StandInit; then it closes the backend (a real
+  robot then rests). Every phase moves the robot through one :func:`drive` step.
+* the run log streams to ``RunOptions.log_dir`` (:class:`naoteleop.runlog.RunLogWriter`): the
+  memory a run needs does not grow with its length.
 
-Gains. :func:`naoteleop.ik.step` integrates ``q += dt J^+ (v_d + K e)``, K in 1/s. The seed gives
-K = 10 and k = 1 with no units and no time step (its Algorithm 1 applies ``J^+ K e`` once per
-step). Read in SI, k = 1 m swamps the arm's Jacobian (its squared singular values are 0.001-0.06
-m^2): read per second the arm barely moves, read per step (K = 1000 /s at 100 Hz, k = 1 m) the
-weak directions converge in about a second and the low-gain set lags by 2-5 cm on the seed's arm
-motions. The presets therefore keep the seed's K (10 /s, and 3 /s for the low-gain set) with
-k = 0.01 m, the smallest damping that keeps steps near the stretched-arm singularity bounded
-(k = 0.001 m gives 3 cm spikes there). The literal reading is one option away:
-``--gain 1000 --damping 1``. The Moore-Penrose (``matrix``) law is undamped.
+This module is over 500 lines: the run loop (:func:`run`, :func:`drive`, getting ready, the safe
+stop) still lives beside the tick while the live-input, browser-view and NAOqi work land in it;
+it is the next thing to move to a module of its own.
+
+Gains: :data:`PRESETS` keep the seed's K (10 /s, and 3 /s for the low-gain set) with the damping
+k = 0.01 m; README.md ("Gains") says why, with the measurements.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -48,7 +49,7 @@ from naoteleop.nao import FloatArray
 from naoteleop.reach import ArmReach
 from naoteleop.retarget import Retargeter, TargetFrame, retarget
 from naoteleop.robots.base import Robot, RobotState
-from naoteleop.runlog import RunLog
+from naoteleop.runlog import RunLog, RunLogWriter
 from naoteleop.skeleton import Motion, SkeletonFrame
 
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
@@ -238,6 +239,9 @@ class Controller:
         self.raw_points: dict[str, FloatArray] = {}
         self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
         self.last_valid_t = -math.inf
+        self.frame_t = -math.inf  # controller time of the freshest frame [s]
+        leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
+        self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {
             chain: kinematics.fk_matrix(chain, self.q[self.slices[chain]])[:3, 3] for chain in LEG_CHAINS
@@ -342,7 +346,7 @@ class Controller:
             )
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
-                self._whole_body(info, "double", None, None, None, posture=desired)
+                self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
                 return self.q.copy(), info
         else:
             frame = self.frame
@@ -377,6 +381,7 @@ class Controller:
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
                 self._whole_body(
+                    self.wholebody,
                     info, requested, swing_offset,
                     {c: targets[c] for c in ARM_CHAINS},
                     hand_velocities if cfg.feed_forward else None,
@@ -397,6 +402,7 @@ class Controller:
 
     def _whole_body(
         self,
+        solver: wholebody.WholeBody,
         info: TickInfo,
         requested: str,
         swing_offset: FloatArray | None,
@@ -407,8 +413,7 @@ class Controller:
         """The ``wb`` solver for all joints: one QP step, then the safety layer; its support, CoM,
         polygon and sole targets go into ``info``. ``posture`` (24,) = this tick's joint goal
         (easing, getting ready) instead of the hands' targets."""
-        assert self.wholebody is not None
-        out = self.wholebody.step(
+        out = solver.step(
             self.q, hand_targets, hand_velocities, requested, swing_offset,
             posture_weight=None if posture is None else 1.0, posture=posture,
         )  # fmt: skip
@@ -492,7 +497,7 @@ class Controller:
         desired = self.eased_toward(goal)
         info = TickInfo(mode="ready", targets={}, support="double")
         if self.wholebody is not None:
-            self._whole_body(info, "double", None, None, None, posture=desired)
+            self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
             return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
         self.q = self.safe_command(desired)
@@ -526,13 +531,18 @@ class Controller:
         wb = self.wholebody
         if wb is not None and (wb.support != "double" or wb.phase != "stand"):
             info = TickInfo(mode="ease", targets={}, support="double")
-            self._whole_body(info, "double", None, None, None, posture=self.eased_toward(self.safe))
+            self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
             return self.q.copy()
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()
 
-    def at_safe_posture(self, tolerance_rad: float = 1e-3) -> bool:
-        return bool(np.max(np.abs(self.q - self.safe)) <= tolerance_rad)
+    def at_safe_posture(self, tolerance_rad: float = 1e-3, legs: bool = True) -> bool:
+        """The last command is within ``tolerance_rad`` of the safe posture (``legs=False``: the
+        joints other than the legs')."""
+        error = np.abs(self.q - self.safe)
+        if not legs:
+            error = error[self._upper_body]
+        return bool(np.max(error) <= tolerance_rad)
 
 
 # --- The run loop ----------------------------------------------------------------------------
@@ -550,6 +560,8 @@ class RunOptions:
         stop_ease_s: at most this long easing to the safe posture at the end [s].
         progress: a callback (done, total) called about 10 times a second, or None.
         recorder: a :class:`naoteleop.record.BagRecorder` or None.
+        log_dir: stream every tick's columns there (:class:`naoteleop.runlog.RunLogWriter`: one
+            ``.npy`` per column), or None (running statistics and the decimated copy only).
         on_tick: called after each tick with a :class:`TickEvent` (on the control thread: it must
             return at once and copy what it keeps; :mod:`naoteleop.view` takes a snapshot at a
             capped rate), or None.
@@ -562,6 +574,7 @@ class RunOptions:
     progress: Callable[[int, int], None] | None = None
     recorder: Any = None
     on_tick: Callable[[TickEvent], None] | None = None
+    log_dir: Path | str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -675,13 +688,11 @@ def _run(
     end_tick: int | None = None  # the feed's last tick (finished + tail)
     controller: Controller | None = None
     stop_error: BackendError | None = None
-    clearance: list[float] = []
-    raw_error: dict[str, list[float]] = {c: [] for c in ARM_CHAINS}
-    rows: dict[str, list[Any]] = {
-        k: [] for k in ("t", "cmd", "meas", "support", "com", "poly", "margin", "tilt", "tick")
-    }
-    targets_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
-    reached_log: dict[str, list[FloatArray]] = {c: [] for c in nao.CHAINS}
+    writer = RunLogWriter(JOINT_NAMES, nao.CHAINS, opts.log_dir)
+    counter = safety.ViolationCounter(JOINT_NAMES, dt)
+    imitation = _ErrorStats()
+    max_clearance = 0.0
+    pacer = Pacer(realtime, dt)
     stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0, "fell": False}
     fall: dict[str, Any] = {}
     clip_ticks = 0  # ticks within the clip's span (tracked_fraction counts these only)
@@ -693,10 +704,9 @@ def _run(
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.has_imu)
-        state = _get_ready(
-            robot, controller, _first_frames(motion, feed, opts.ready_s), opts, realtime, state
-        )
+        state = _get_ready(robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state)
         wall0 = time.perf_counter()
+        pacer.restart()
         for k in itertools.count():
             if motion is not None and k >= n_ticks:
                 break
@@ -732,18 +742,12 @@ def _run(
                     for name in nao.joint_names(chain):
                         del angles[name]
                 robot.set_positions({c: info.targets[c] for c in ARM_CHAINS})  # type: ignore[attr-defined]
-            robot.command(angles)
-            if realtime:
-                delay = wall0 + t + dt - time.perf_counter()
-                if delay > 0:
-                    try:
-                        time.sleep(delay)
-                    except KeyboardInterrupt:
-                        if feed is None:
-                            raise
-                        break  # Ctrl-C (mostly lands here) ends a live run like the end of a clip
-            robot.advance(dt)
-            state = robot.read()
+            try:
+                state = drive(robot, angles, pacer)
+            except KeyboardInterrupt:
+                if feed is None:
+                    raise
+                break  # Ctrl-C (mostly lands in the wait) ends a live run like the end of a clip
             stats["lost_ticks"] += info.mode != "track"
             stats["eased_ticks"] += info.mode == "ease"
             if len(times) == 0 or t <= times[-1] + 1e-9:  # a live feed: every tick
@@ -755,26 +759,22 @@ def _run(
             stats["fell"] = stats["fell"] or reason is not None
             readings = controller.measured_angles(state)
             measured = np.array([readings[n] for n in JOINT_NAMES])
-            rows["t"].append(t)
-            rows["cmd"].append(command)
-            rows["meas"].append(measured)
-            rows["support"].append(info.support)
-            rows["com"].append(info.com_xy)
-            rows["poly"].append(info.polygon)
-            rows["margin"].append(info.com_margin_m)
-            rows["tilt"].append(state.tilt_deg)
-            rows["tick"].append(tick_us)
-            clearance.append(_foot_clearance(state, measured, info.support))
+            counter.add(command[None], measured[None])
+            max_clearance = max(max_clearance, _foot_clearance(state, readings, info.support))
             tracking = info.mode == "track"
             body = kinematics.body_fk(readings)
-            for chain in nao.CHAINS:
-                reached_log[chain].append(body.effector(chain)[:3, 3].copy())
-                # errors count only while tracking: a held or eased posture has no target
-                targets_log[chain].append(info.targets[chain] if tracking and chain in info.targets else NAN3)
-                if tracking and chain in raw_error and chain in controller.raw_points:
-                    raw_error[chain].append(
-                        float(np.linalg.norm(reached_log[chain][-1] - controller.raw_points[chain]))
-                    )
+            reached = {chain: body.effector(chain)[:3, 3] for chain in nao.CHAINS}
+            # errors count only while tracking: a held or eased posture has no target
+            targets = {c: info.targets[c] if tracking and c in info.targets else NAN3 for c in nao.CHAINS}
+            if tracking:
+                for chain in ARM_CHAINS:
+                    raw = controller.raw_points.get(chain)
+                    if raw is not None:
+                        imitation.add(chain, float(np.linalg.norm(reached[chain] - raw)))
+            writer.add(
+                t, command, measured, info.support, info.com_xy, info.polygon, info.com_margin_m,
+                state.tilt_deg, tick_us, targets, reached,
+            )  # fmt: skip
             if opts.on_tick is not None:
                 index, latest = (last, None) if motion is not None else (seq, taken_frame)
                 opts.on_tick(TickEvent(t, tick_us, controller, info, state, measured, motion, index, latest))
@@ -793,26 +793,12 @@ def _run(
         if controller is None:  # failed while waking up: nothing was commanded
             robot.close()
         else:
-            stop_error = _stop_safely(robot, controller, opts, realtime, state)
+            stop_error = _stop_safely(robot, controller, opts, pacer, state)
+        log = writer.finish()
     if stop_error is not None:  # the run went well, the link was lost while stopping: say it
         raise stop_error
-    commanded = np.array(rows["cmd"])
-    measured_arr = np.array(rows["meas"])
-    log = RunLog(
-        times=np.array(rows["t"]),
-        joint_names=JOINT_NAMES,
-        commanded=commanded,
-        measured=measured_arr,
-        targets={c: np.array(v) for c, v in targets_log.items()},
-        reached={c: np.array(v) for c, v in reached_log.items()},
-        support=tuple(rows["support"]),
-        com_xy=np.array(rows["com"]),
-        polygons=rows["poly"],
-        com_margin_m=np.array(rows["margin"], dtype=float),
-        torso_tilt_deg=np.array(rows["tilt"]),
-        tick_us=np.array(rows["tick"]),
-    )
     gain, damping = config.gains
+    counts = counter.result()
     if feed is not None:
         stats.update(feed.stats())
     log.meta = {
@@ -827,16 +813,13 @@ def _run(
         "realtime": realtime,
         "wall_s": time.perf_counter() - wall0,
         **stats,
-        **violations(log, dt),
-        "max_foot_clearance_m": max(clearance, default=0.0),
+        "limit_violations": counts.limit,
+        "velocity_violations": counts.velocity,
+        "max_foot_clearance_m": max_clearance,
         "safety_interventions": controller.interventions if controller is not None else 0,
         "tracked_fraction": 1.0 - lost_in_clip / max(clip_ticks, 1),
         **fall,
-        "imitation_error": {
-            chain: {"rms_error_m": float(np.sqrt(np.mean(np.square(e)))), "max_error_m": float(np.max(e))}
-            for chain, e in raw_error.items()
-            if e
-        },
+        "imitation_error": imitation.summary(),
         "skipped_leading_frames": skipped,
         "dt": dt,
     }
@@ -877,12 +860,11 @@ def fall_reason(state: RobotState) -> str | None:
     return None
 
 
-def _foot_clearance(state: RobotState, measured: FloatArray, support: str) -> float:
+def _foot_clearance(state: RobotState, angles: Mapping[str, float], support: str) -> float:
     """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
     else from FK with the supporting sole flat on the floor (the left one in double support)."""
     if "left_sole_height_m" in state.extra and "right_sole_height_m" in state.extra:
         return max(float(state.extra["left_sole_height_m"]), float(state.extra["right_sole_height_m"]))
-    angles = dict(zip(JOINT_NAMES, measured.tolist(), strict=True))
     return max(balance.sole_clearances(angles, support).values())
 
 
@@ -929,12 +911,11 @@ def _get_ready(
     controller: Controller,
     frames: Iterable[SkeletonFrame],
     opts: RunOptions,
-    realtime: bool,
+    pacer: Pacer,
     state: RobotState,
 ) -> RobotState:
     """Before the clip: move (easing speed) to the posture of the first valid frame, so that
     tracking does not start with a jump; bounded by ``opts.ready_s``."""
-    dt = controller.config.dt
     first = None
     for frame in frames:
         candidate = controller.retargeter.update(frame)
@@ -945,15 +926,12 @@ def _get_ready(
     if first is None:
         return state
     goal = controller.ready_posture(first)
-    for _ in range(int(opts.ready_s / dt)):
+    pacer.restart()
+    for _ in range(int(opts.ready_s / pacer.dt)):
         if np.max(np.abs(controller.q - goal)) < 1e-3:
             break
         command, _ = controller.move_toward(goal, state)
-        robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-        if realtime:
-            time.sleep(dt)
-        robot.advance(dt)
-        state = robot.read()
+        state = drive(robot, _named(command), pacer)
     return state
 
 
@@ -980,38 +958,102 @@ def _record_tick(
 
 
 def _stop_safely(
-    robot: Robot, controller: Controller, opts: RunOptions, realtime: bool, state: RobotState
+    robot: Robot, controller: Controller, opts: RunOptions, pacer: Pacer | bool, state: RobotState
 ) -> BackendError | None:
-    """Bring the robot to the safe posture (bounded time), then close the backend.
+    """Bring the robot to the safe posture (at most ``opts.stop_ease_s`` per stage), then close
+    the backend.
 
     On one foot, the balance first puts the swing foot down and recentres the CoM (a robot eased
-    straight to StandInit from single support falls); then every joint eases to StandInit. A
-    lost connection ends the easing: the backend's own close() handles what it can, and the
-    error is returned (:func:`run` raises it when nothing else went wrong first).
+    straight to StandInit from single support falls); then, on a robot that can fall and has
+    stood on one foot during the run, the arms and head ease to StandInit while the balance keeps
+    holding the legs in double support (easing
+    the legs to StandInit's joint angles after a step ignores where the foot landed: the MuJoCo
+    NAO then falls over within a second; the old stop never read the robot while easing, so no
+    test saw it). Elsewhere (or without the balance) every joint eases to StandInit. A lost
+    connection ends the easing: the backend's own close() handles what it can, and the error is
+    returned (:func:`run` raises it when nothing else went wrong first). ``pacer`` may be a bool
+    (realtime or not) for callers with no pacer of their own.
     """
-    dt = controller.config.dt
+    if isinstance(pacer, bool):
+        pacer = Pacer(pacer, controller.config.dt)
     try:
-        budget = int(opts.stop_ease_s / dt)
-        if controller.balancer is not None:
+        budget = int(opts.stop_ease_s / pacer.dt)
+        pacer.restart()
+        balancer = controller.balancer
+        if balancer is not None:
             for _ in range(budget):
-                if controller.balancer.support == "double" and controller.balancer.phase == "stand":
+                if balancer.support == "double" and balancer.phase == "stand":
                     break
                 command, _ = controller.move_toward(controller.q, state)  # legs: balance only
-                robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-                if realtime:
-                    time.sleep(dt)
-                robot.advance(dt)
-                state = robot.read()
+                state = drive(robot, _named(command), pacer)
+        hold_legs = balancer is not None and balancer.stepped and robot.can_fall
         for _ in range(budget):
-            if controller.at_safe_posture():
-                break
-            command = controller.ease_step()
-            robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
-            if realtime:
-                time.sleep(dt)
-            robot.advance(dt)
+            if balancer is None or not hold_legs:
+                if controller.at_safe_posture():
+                    break
+                command = controller.ease_step()
+            else:  # the balance keeps the legs under the CoM while the rest eases to StandInit
+                if controller.at_safe_posture(legs=False) and balancer.phase == "stand":
+                    break
+                command, _ = controller.move_toward(controller.safe, state)
+            state = drive(robot, _named(command), pacer)
     except BackendError as exc:
         return exc  # the connection is gone: the backend's own close() handles the robot
     finally:
         robot.close()
     return None
+
+
+def _named(command: FloatArray) -> dict[str, float]:
+    """{joint: rad} of a (J,) command in :data:`JOINT_NAMES` order."""
+    return dict(zip(JOINT_NAMES, command.tolist(), strict=True))
+
+
+class Pacer:
+    """Keeps a loop to the wall clock (``realtime``) or lets it run as fast as it can."""
+
+    def __init__(self, realtime: bool, dt: float) -> None:
+        self.realtime = realtime
+        self.dt = dt
+        self._deadline = time.perf_counter() + dt
+
+    def restart(self) -> None:
+        """The next :meth:`wait` ends one period from now."""
+        self._deadline = time.perf_counter() + self.dt
+
+    def wait(self) -> None:
+        """Sleep until the end of this period (realtime only); the next period starts then."""
+        if self.realtime:
+            delay = self._deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        self._deadline += self.dt
+
+
+def drive(robot: Robot, angles: Mapping[str, float], pacer: Pacer) -> RobotState:
+    """One step of the robot, the same in every phase of a run: send ``angles`` {joint: rad},
+    keep to the clock, let one period pass, and return what the robot reads then."""
+    robot.command(angles)
+    pacer.wait()
+    robot.advance(pacer.dt)
+    return robot.read()
+
+
+class _ErrorStats:
+    """Running rms and max of a distance per chain (constant memory)."""
+
+    def __init__(self) -> None:
+        self._sq: dict[str, float] = {}
+        self._count: dict[str, int] = {}
+        self._max: dict[str, float] = {}
+
+    def add(self, chain: str, error_m: float) -> None:
+        self._sq[chain] = self._sq.get(chain, 0.0) + error_m * error_m
+        self._count[chain] = self._count.get(chain, 0) + 1
+        self._max[chain] = max(self._max.get(chain, -math.inf), error_m)
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        return {
+            chain: {"rms_error_m": math.sqrt(self._sq[chain] / n), "max_error_m": self._max[chain]}
+            for chain, n in self._count.items()
+        }
