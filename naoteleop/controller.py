@@ -232,7 +232,7 @@ class Controller:
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
-        self.reach = ArmReach(q=self.reach_q)  # shares reach_q: the ready posture warm-starts it
+        self.reach = ArmReach(q=self.reach_q)  # not yet used by reachable(): see reach.py
         self.reach_limited = False
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
@@ -268,15 +268,17 @@ class Controller:
 
         The seed's rescaling keeps a target within the arm's length but not within its joint
         limits: a person raises an arm sideways to 90 degrees, NAO's ShoulderRoll stops at 76.
-        The closest reachable point comes from :class:`naoteleop.reach.ArmReach` (the dq solver
-        from the warm start and from the nearest postures of a workspace table, whatever the
-        control solver, so that both are measured against one target); a branch flip of that
-        point moves at the arm's speed and sets :attr:`reach_limited` (no velocity is fed
-        forward from such a frame).
+        The closest reachable point comes from a warm-started :func:`naoteleop.ik.solve` (the dq
+        solver, whatever the control solver, so that both are measured against one reference).
         """
         points = dict(frame.points)
-        arms, self.reach_limited = self.reach.update(frame.time, {c: frame.points[c] for c in ARM_CHAINS})
-        points.update(arms)
+        for chain in ARM_CHAINS:
+            result = ik.solve(
+                chain, frame.points[chain], q0=self.reach_q[chain], method="dq",
+                tolerance_m=1e-4, max_iterations=15, restarts=0,
+            )  # fmt: skip
+            self.reach_q[chain] = result.q
+            points[chain] = result.position
         self.raw_points = dict(frame.points)
         return TargetFrame(
             frame.time, points, frame.support, frame.valid, frame.flags, frame.foot_offset, frame.chain_valid
@@ -480,16 +482,12 @@ class Controller:
 
     def ready_posture(self, frame: TargetFrame) -> FloatArray:
         """(J,) the posture to take before tracking starts: the arms solved for ``frame``'s
-        closest reachable points (the tracking's own search, from the current command), the legs
-        as they are."""
+        targets (offline IK from the current command), the legs as they are."""
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            # the same closest-point search as tracking: the first tick finds the arm on its target
-            target = np.asarray(frame.points[chain], dtype=float)
-            point, q[idx] = self.reach.closest(chain, target)
-            self.reach.point[chain] = point
-            self.reach.raw[chain] = target.copy()
+            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
+            self.reach_q[chain] = q[idx].copy()
         return q
 
     def move_toward(self, goal: FloatArray, state: RobotState) -> tuple[FloatArray, TickInfo]:
@@ -836,7 +834,7 @@ def continuous_start(motion: Motion, window_s: float = 1.0) -> int:
     n = max(int(np.searchsorted(times, times[0] + window_s)), 2)
     if len(motion) < 2:
         return 0
-    flags = retarget(motion[:n], filter=None).flags
+    flags = retarget(motion[:n], filter=None, human_leg_length=1.0).flags  # support unused here
     first = np.nonzero(flags & int(Flag.JUMP))[0]
     if len(first) == 0 or first[0] > 3:  # only a jump right after the start
         return 0

@@ -135,11 +135,7 @@ def test_long_real_clip_of_an_unseen_rig_runs_without_violation(tmp_path: Path) 
 @pytest.mark.slow
 def test_demo_meets_its_figures(tmp_path: Path) -> None:
     """`naoteleop demo` (what `make demo` runs): the seed's three motions, matrix, dq and wb, two gain
-    sets, on the MuJoCo NAO; dq arm runs within the seed's 3 cm (max) on every chain, and 1.5 cm RMS
-    (the arm targets are the true closest reachable points, checked against an independent
-    reference in test_real_motion.py; the dq law reaches a point on the workspace boundary more
-    slowly than its own earlier projection, which had been the target before: 7.5 -> 11.2 mm RMS
-    on right-arm-raise)."""
+    sets, on the MuJoCo NAO; dq arm runs within the seed's 3 cm (max) and 1 cm (RMS) on every chain."""
     assert cli.main(["demo", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     runs = {run["name"]: run["metrics"] for run in summary["runs"]}
@@ -150,5 +146,5 @@ def test_demo_meets_its_figures(tmp_path: Path) -> None:
         assert metrics["limit_violations"] == 0 and metrics["velocity_violations"] == 0, name
         if metrics["solver"] == "dq" and not name.startswith("left-leg"):
             for chain, error in metrics["chains"].items():
-                assert error["max_error_m"] < 0.03 and error["rms_error_m"] < 0.015, (name, chain)
+                assert error["max_error_m"] < 0.03 and error["rms_error_m"] < 0.01, (name, chain)
     assert (tmp_path / "index.html").exists()

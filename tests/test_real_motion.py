@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from naoteleop import cli, controller
+from naoteleop import cli, ik
+from naoteleop.reach import ArmReach
+from naoteleop.retarget import Retargeter
 from naoteleop.sources import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +54,7 @@ FAST_EXCERPTS = (("mixamo_tpose_131_03", 0.0, 4.0), ("mixamo_arm_swings", 1.0, 2
 
 def test_arm_targets_match_the_independent_reference() -> None:
     """Fast real motion (a T-pose start, then arms raised; straight arms swung at 1.5 Hz), fed
-    frame by frame through the controller's retargeting and reachable-target search: every frame's
+    frame by frame through the retargeting and :class:`naoteleop.reach.ArmReach`: every frame's
     arm target against the closest reachable point of the independent reference (URDF kinematics,
     a dense joint grid refined by scipy's least_squares from several starts): within 5 mm on at
     least 99 % of the arm-frames (and within 30 mm on all), and no step of more than 30 mm where
@@ -67,19 +69,22 @@ def test_arm_targets_match_the_independent_reference() -> None:
         keep = (motion.times >= start_s) & (motion.times < end_s)
         first = int(np.argmax(keep))
         motion = motion[first : first + int(keep.sum())]
-        ctl = controller.Controller(controller.ControllerConfig(), {}, has_imu=False)
-        ctl.ready_posture(ctl.retargeter.update(motion.frame(0)))
-        ctl.retargeter.reset()
+        retargeter = Retargeter()
+        reach = ArmReach(q={c: ik.default_start(c) for c in ARMS})
+        first_targets = retargeter.update(motion.frame(0))
+        for c in ARMS:  # the ready phase: the first frame's closest point
+            reach.point[c], _ = reach.closest(c, first_targets.points[c])
+            reach.raw[c] = first_targets.points[c].copy()
+        retargeter.reset()
         ours: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
         postures: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
         raw: dict[str, list[np.ndarray]] = {c: [] for c in ARMS}
         for frame in motion.frames():
-            targets = ctl.retargeter.update(frame)
-            ctl.observe(frame.time, targets)
-            assert ctl.frame is not None
+            targets = retargeter.update(frame)
+            points, _ = reach.update(frame.time, targets.points)
             for c in ARMS:
-                ours[c].append(ctl.frame.points[c].copy())
-                postures[c].append(ctl.reach.q[c].copy())
+                ours[c].append(points[c].copy())
+                postures[c].append(reach.q[c].copy())
                 raw[c].append(targets.points[c].copy())
         for c in ARMS:
             P, R = np.array(ours[c]), np.array(raw[c])
