@@ -15,9 +15,8 @@ This package imports viser only when a server starts: ``pip install naoteleop[vi
 
 from __future__ import annotations
 
-import ipaddress
-
 from naoteleop.errors import InvalidInputError
+from naoteleop.loopback import is_loopback as is_loopback  # re-exported: cli uses view.is_loopback
 
 DEFAULT_HOST = "127.0.0.1"
 
@@ -36,13 +35,3 @@ def parse_address(spec: str) -> tuple[str, int]:
     if not 0 <= port <= 65535:
         raise InvalidInputError(f"--view {spec!r}: PORT must be in 0..65535")
     return host, port
-
-
-def is_loopback(host: str) -> bool:
-    """True for localhost and 127.0.0.0/8 or ::1."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False

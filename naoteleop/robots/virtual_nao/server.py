@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import gc
-import ipaddress
 import json
 import logging
 import math
@@ -18,6 +17,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from naoteleop.errors import BackendError, InvalidInputError
+from naoteleop.loopback import is_loopback
 from naoteleop.robots.base import Robot
 from naoteleop.robots.naoqi import NAOQI_BODY_NAMES, QI_SETTLE_S
 from naoteleop.robots.virtual_nao.core import RATE_HZ, Call, Core, LimitViolation, NaoqiError, qi, served
@@ -31,15 +31,6 @@ LIFE_STATES = ("solitary", "interactive", "safeguard", "disabled")
 SERVICES = ("ALMotion", "ALMemory", "ALRobotPosture", "ALAutonomousLife")
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def _check_listen(listen: str, allow_remote: bool) -> None:
     parts = urlsplit(listen)
     if parts.scheme != "tcp" or not parts.hostname:
@@ -48,7 +39,7 @@ def _check_listen(listen: str, allow_remote: bool) -> None:
         parts.port  # noqa: B018 - validates the port
     except ValueError as exc:
         raise InvalidInputError(f"listen URL {listen!r} has a bad port: {exc}") from None
-    if not allow_remote and not _is_loopback(parts.hostname):
+    if not allow_remote and not is_loopback(parts.hostname):
         raise InvalidInputError(
             f"refusing to listen on {listen!r}: the virtual NAO binds to loopback (127.0.0.1) unless "
             "--allow-remote (allow_remote=True) is given"
