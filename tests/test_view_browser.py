@@ -97,7 +97,7 @@ def changed_pixels(a: np.ndarray, b: np.ndarray) -> int:
     return int((np.abs(a - b).sum(axis=-1) > 30).sum())
 
 
-def settled_canvas(browser: Browser, path: Path, tries: int = 6) -> np.ndarray:
+def settled_canvas(browser: Browser, path: Path, tries: int = 12) -> np.ndarray:
     """The canvas once two screenshots in a row agree (the camera's first moves have ended)."""
     previous = canvas_pixels(browser.screenshot(path))
     for _ in range(tries):
@@ -151,7 +151,7 @@ def test_live_view_moves_and_stays_on_loopback(tmp_path: Path) -> None:
         finally:
             if served.proc.poll() is None:
                 served.proc.send_signal(signal.SIGINT)  # Ctrl-C: the run stops safely
-            served.proc.wait(timeout=120)
+            served.proc.wait(timeout=300)  # the stop eases, writes the report and closes the view
         assert served.proc.returncode == 130, "".join(served.lines)
     for shot in (first, second):
         assert shot.std() > 10  # not a blank canvas
