@@ -55,8 +55,11 @@ lint: install
 	$(VENV)/bin/ruff format --check naoteleop tests bench
 	$(VENV)/bin/mypy
 
+# The headless-browser tests run first, in a pytest process of their own: inside the whole suite
+# their DevTools connection timed out (the live run then outlived its 140 s clip), alone they pass.
 test: lint
-	$(PY) -m pytest tests
+	$(PY) -m pytest tests/test_view_browser.py
+	$(PY) -m pytest tests --ignore=tests/test_view_browser.py
 
 bench: install
 	$(PY) bench/run.py
