@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from naoteleop.view.browser import Browser
@@ -130,6 +131,7 @@ def long_motion_bag(path: Path, repeats: int = 20) -> Path:
     return path
 
 
+@pytest.mark.live_browser  # not in `make test`: see the marker's note in pyproject.toml
 def test_live_view_moves_and_stays_on_loopback(tmp_path: Path) -> None:
     bag = long_motion_bag(tmp_path / "both-arms-x20")
     with Browser(*SIZE, timeout_s=CALL_TIMEOUT_S) as browser:
