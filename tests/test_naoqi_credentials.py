@@ -10,6 +10,7 @@ import socket
 import ssl
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -134,6 +135,11 @@ def test_pinned_robot_receives_the_token(server: RecordingTlsServer, tmp_path: P
     before = bytes(server.received)
     with pytest.raises(BackendError):  # the second time, the pin alone lets it through
         connect(server.port, known)
+    deadline = time.monotonic() + 10.0  # the server's thread may record the bytes after connect() gave up
+    while (
+        server.received.count(TOKEN.encode()) <= before.count(TOKEN.encode()) and time.monotonic() < deadline
+    ):
+        time.sleep(0.05)
     assert server.received.count(TOKEN.encode()) > before.count(TOKEN.encode())
 
 
