@@ -691,8 +691,8 @@ def _run(
     imitation = _ErrorStats()
     max_clearance = 0.0
     pacer = Pacer(realtime, dt)
-    stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0, "fell": False}
-    fall: dict[str, Any] = {}
+    stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0}
+    watch = FallWatch()
     clip_ticks = 0  # ticks within the clip's span (tracked_fraction counts these only)
     lost_in_clip = 0
     next_frame = 0
@@ -702,11 +702,15 @@ def _run(
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.has_imu)
-        state = _get_ready(robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state)
+        state = _get_ready(
+            robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state, watch
+        )
         wall0 = time.perf_counter()
         pacer.restart()
         for k in itertools.count():
             if motion is not None and k >= n_ticks:
+                break
+            if watch.fell and robot.simulated:  # fell while getting ready: nothing to track
                 break
             t = k * dt
             t0 = time.perf_counter_ns()
@@ -751,10 +755,7 @@ def _run(
             if len(times) == 0 or t <= times[-1] + 1e-9:  # a live feed: every tick
                 clip_ticks += 1
                 lost_in_clip += info.mode != "track"
-            reason = fall_reason(state)
-            if reason is not None and not stats["fell"]:
-                fall = {"fell_at_s": t, "fall_reason": reason}
-            stats["fell"] = stats["fell"] or reason is not None
+            watch.check(state, t, "track")
             readings = controller.measured_angles(state)
             measured = np.array([readings[n] for n in JOINT_NAMES])
             counter.add(command[None], measured[None])
@@ -785,13 +786,14 @@ def _run(
             ):  # a live feed has no end to show progress toward
                 last_progress = time.perf_counter()
                 opts.progress(k + 1, n_ticks)
-            if stats["fell"] and robot.simulated:
+            if watch.fell and robot.simulated:
                 break
     finally:
         if controller is None:  # failed while waking up: nothing was commanded
             robot.close()
         else:
-            stop_error = _stop_safely(robot, controller, opts, pacer, state)
+            watch.t = (n_ticks if motion is not None else 0) * dt
+            stop_error = _stop_safely(robot, controller, opts, pacer, state, watch)
         log = writer.finish()
     if stop_error is not None:  # the run went well, the link was lost while stopping: say it
         raise stop_error
@@ -811,12 +813,12 @@ def _run(
         "realtime": realtime,
         "wall_s": time.perf_counter() - wall0,
         **stats,
+        **watch.metrics(),
         "limit_violations": counts.limit,
         "velocity_violations": counts.velocity,
         "max_foot_clearance_m": max_clearance,
         "safety_interventions": controller.interventions if controller is not None else 0,
         "tracked_fraction": 1.0 - lost_in_clip / max(clip_ticks, 1),
-        **fall,
         "imitation_error": imitation.summary(),
         "skipped_leading_frames": skipped,
         "dt": dt,
@@ -858,6 +860,35 @@ def fall_reason(state: RobotState) -> str | None:
     return None
 
 
+class FallWatch:
+    """The first fall of a run, in whichever phase it happens (getting ready, tracking, stopping):
+    a robot that falls while it eases to the safe posture has fallen as much as one that falls
+    while tracking (metrics ``fell``, ``fell_at_s``, ``fall_reason``, ``fall_phase``).
+
+    Attributes:
+        t: the run time of the next tick of the stop phase [s] (the run sets it to the end of
+            its log before the stop; the ready phase's ticks count as time 0).
+    """
+
+    def __init__(self) -> None:
+        self.fell = False
+        self.t = 0.0
+        self._first: dict[str, Any] = {}
+
+    def check(self, state: RobotState, t: float, phase: Literal["ready", "track", "stop"]) -> bool:
+        """Look at ``state`` (read at run time ``t`` [s] in ``phase``); True if the robot has fallen."""
+        reason = fall_reason(state)
+        if reason is not None and not self.fell:
+            self.fell = True
+            where = {"ready": " while getting ready", "track": "", "stop": " while stopping"}[phase]
+            self._first = {"fell_at_s": t, "fall_reason": reason + where, "fall_phase": phase}
+        return reason is not None
+
+    def metrics(self) -> dict[str, Any]:
+        """{"fell": bool, and for a fall "fell_at_s", "fall_reason", "fall_phase"}."""
+        return {"fell": self.fell, **self._first}
+
+
 def _foot_clearance(state: RobotState, angles: Mapping[str, float], support: str) -> float:
     """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
     else from FK with the supporting sole flat on the floor (the left one in double support)."""
@@ -875,7 +906,7 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
         "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
-        "fell_at_s", "fall_reason", "skipped_leading_frames",
+        "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames",
     )  # fmt: skip
     return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
 
@@ -911,9 +942,11 @@ def _get_ready(
     opts: RunOptions,
     pacer: Pacer,
     state: RobotState,
+    watch: FallWatch | None = None,
 ) -> RobotState:
     """Before the clip: move (easing speed) to the posture of the first valid frame, so that
-    tracking does not start with a jump; bounded by ``opts.ready_s``."""
+    tracking does not start with a jump; bounded by ``opts.ready_s``. A fall goes to ``watch``
+    (a simulated robot that fell stops moving)."""
     first = None
     for frame in frames:
         candidate = controller.retargeter.update(frame)
@@ -930,6 +963,8 @@ def _get_ready(
             break
         command, _ = controller.move_toward(goal, state)
         state = drive(robot, _named(command), pacer)
+        if watch is not None and watch.check(state, 0.0, "ready") and robot.simulated:
+            break
     return state
 
 
@@ -956,7 +991,12 @@ def _record_tick(
 
 
 def _stop_safely(
-    robot: Robot, controller: Controller, opts: RunOptions, pacer: Pacer | bool, state: RobotState
+    robot: Robot,
+    controller: Controller,
+    opts: RunOptions,
+    pacer: Pacer | bool,
+    state: RobotState,
+    watch: FallWatch | None = None,
 ) -> BackendError | None:
     """Bring the robot to the safe posture (at most ``opts.stop_ease_s`` per stage), then close
     the backend.
@@ -970,10 +1010,21 @@ def _stop_safely(
     test saw it). Elsewhere (or without the balance) every joint eases to StandInit. A lost
     connection ends the easing: the backend's own close() handles what it can, and the error is
     returned (:func:`run` raises it when nothing else went wrong first). ``pacer`` may be a bool
-    (realtime or not) for callers with no pacer of their own.
+    (realtime or not) for callers with no pacer of their own. Every state read goes to ``watch``
+    (a fall while stopping counts; a simulated robot that fell stops easing).
     """
     if isinstance(pacer, bool):
         pacer = Pacer(pacer, controller.config.dt)
+
+    def step(command: FloatArray, state: RobotState) -> tuple[RobotState, bool]:
+        state = drive(robot, _named(command), pacer)
+        if watch is None:
+            return state, False
+        watch.t += pacer.dt
+        if watch.fell:  # already counted (while tracking, say): a simulated robot stops here
+            return state, robot.simulated
+        return state, watch.check(state, watch.t, "stop") and robot.simulated
+
     try:
         budget = int(opts.stop_ease_s / pacer.dt)
         pacer.restart()
@@ -983,7 +1034,9 @@ def _stop_safely(
                 if balancer.support == "double" and balancer.phase == "stand":
                     break
                 command, _ = controller.move_toward(controller.q, state)  # legs: balance only
-                state = drive(robot, _named(command), pacer)
+                state, done = step(command, state)
+                if done:
+                    return None
         hold_legs = balancer is not None and balancer.stepped and robot.can_fall
         for _ in range(budget):
             if balancer is None or not hold_legs:
@@ -994,7 +1047,9 @@ def _stop_safely(
                 if controller.at_safe_posture(legs=False) and balancer.phase == "stand":
                     break
                 command, _ = controller.move_toward(controller.safe, state)
-            state = drive(robot, _named(command), pacer)
+            state, done = step(command, state)
+            if done:
+                break
     except BackendError as exc:
         return exc  # the connection is gone: the backend's own close() handles the robot
     finally:

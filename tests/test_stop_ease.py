@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from naoteleop import controller, nao, sources
@@ -41,3 +43,50 @@ def test_mujoco_nao_stands_after_the_run_ends() -> None:
     state = robot.read()
     assert not state.fell
     assert torso[2] > 0.28, f"torso at {torso[2]:.3f} m after the stop: the robot fell while easing"
+
+
+def _shoved_run(phase: str) -> tuple[dict[str, Any], float]:
+    """both-arms on MuJoCo with a 30 N sideways push on the torso during ``phase`` (``"ready"``:
+    before the first tick; ``"stop"``: after the last): (metrics, the torso's tilt [deg] at the
+    end, from MuJoCo's own body pose)."""
+    import math
+
+    from naoteleop.robots.mujoco_sim import MujocoRobot
+
+    motion = sources.synthetic("both-arms")
+    times = np.asarray(motion.times) - float(motion.times[0])
+    options = controller.RunOptions()
+    n_ticks = math.floor((times[-1] + options.tail_s) / ControllerConfig().dt) + 1
+
+    class Shoved(MujocoRobot):
+        ticks = 0
+
+        def advance(self, dt: float) -> None:
+            now = "ready" if self.ticks == 0 else "stop" if self.ticks >= n_ticks else "track"
+            torso = self.model.body("torso").id
+            self.data.xfrc_applied[torso, :3] = (0.0, 30.0, 0.0) if now == phase else (0.0, 0.0, 0.0)
+            super().advance(dt)
+
+    robot = Shoved()
+
+    def count(_: controller.TickEvent) -> None:
+        robot.ticks += 1
+
+    options.on_tick = count
+    log = controller.run(motion, robot, ControllerConfig(solver="dq"), options)
+    R = robot.data.xmat[robot.model.body("torso").id].reshape(3, 3)
+    return controller.run_metrics(log), float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
+
+
+def test_a_fall_while_getting_ready_or_stopping_counts() -> None:
+    """A shove during the ready phase or during the stop's ease makes the MuJoCo NAO fall (its
+    own torso height says so); the run says fell: true, names the phase, and the CLI's exit
+    status is 3 (before, the stop phase was never looked at: fell false, exit 0)."""
+    from naoteleop import cli
+
+    for phase in ("ready", "stop"):
+        metrics, tilt_deg = _shoved_run(phase)
+        assert tilt_deg > 40.0, f"{phase}: the shove did not tip the robot over (tilt {tilt_deg:.0f} deg)"
+        assert metrics["fell"] is True, phase
+        assert metrics["fall_phase"] == phase
+        assert cli._fall_status(metrics) == cli.FELL_STATUS
