@@ -106,7 +106,12 @@ def run_clip(
     from naoteleop import controller, retarget, sources
     from naoteleop.robots.base import make_robot
 
-    motion = sources.load(str(CORPUS / clip["file"]))
+    clip_motion = sources.load(str(CORPUS / clip["file"]))
+    # the run starts at the clip's continuous motion (a leading T-pose frame is skipped and the
+    # ready phase reaches the next one): the reference and the raw targets start there too, and
+    # the ticks' times count from that frame (else tick 0 is compared with the T-pose frame)
+    skipped = controller.continuous_start(clip_motion)
+    motion = clip_motion[skipped:]
     targets = retarget.retarget(motion)
     frame_times = np.asarray(motion.times) - float(motion.times[0])
     t0 = time.perf_counter()
@@ -120,8 +125,9 @@ def run_clip(
     for backend in backends:
         for solver in solvers:
             config = controller.ControllerConfig(solver=solver)
-            log = controller.run(motion, make_robot(backend), config)
+            log = controller.run(clip_motion, make_robot(backend), config)
             metrics = controller.run_metrics(log)
+            assert metrics.get("skipped_leading_frames", 0) == skipped, (clip["name"], metrics)
             fi = _frame_of_tick(frame_times, log.times)
             err_ref, jumps, own = [], 0, []
             for c in ARMS:
@@ -144,7 +150,7 @@ def run_clip(
                 {
                     "clip": clip["name"], "rig": clip["rig"], "held_out": clip["held_out"],
                     "backend": backend, "solver": solver, "fell": bool(metrics.get("fell")),
-                    "duration_s": float(frame_times[-1]),
+                    "duration_s": float(frame_times[-1]), "skipped_leading_frames": skipped,
                     "lifts": len(lifts), "lift_latency_s": latencies,
                     "refused_lifts": metrics.get("refused_lifts"), "limited_s": metrics.get("limited_s"),
                     "arm_ref_rms_m": float(np.sqrt(np.mean(e_all**2))) if len(e_all) else None,
