@@ -43,6 +43,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao, safety, wholebody
+from naoteleop.balance.lifts import LiftMeter
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.filters import Flag
 from naoteleop.nao import FloatArray
@@ -118,6 +119,9 @@ class ControllerConfig:
         ease_speed_rad_s: joint speed used when easing to the safe posture [rad/s].
         ease_accel_rad_s2: joint acceleration of the easing profile [rad/s^2].
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
+        balance_method: ``"capture"`` (the planned CoM shift and the capture-point safety on the
+            seed's static balance) or ``"static"`` (the seed's alone); see
+            :mod:`naoteleop.balance.balancer`.
     """
 
     solver: Solver = "dq"
@@ -132,9 +136,12 @@ class ControllerConfig:
     ease_speed_rad_s: float = 1.0
     ease_accel_rad_s2: float = 2.0
     mirror: bool = False
+    balance_method: str = "capture"
 
     def __post_init__(self) -> None:
         check_solver(self.solver)
+        if self.balance_method not in balance.METHODS:
+            raise UnknownNameError("balance method", self.balance_method, balance.METHODS)
         preset(self.preset, self.solver)
         for name in (
             "rate_hz",
@@ -223,7 +230,7 @@ class Controller:
                 ),
             )
         self.balancer = (
-            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
+            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None, method=config.balance_method)
             if config.balance and self.wholebody is None
             else None
         )
@@ -440,7 +447,10 @@ class Controller:
         if self.balancer is None:
             return
         tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
-        out = self.balancer.update(measured, requested, swing_offset, *(tilt or (None, None)))
+        tilt_x, tilt_y = tilt or (None, None)
+        out = self.balancer.update(
+            measured, requested, swing_offset, tilt_x, tilt_y, anticipate=self._anticipated(info)
+        )
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -448,6 +458,17 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
+
+    def _anticipated(self, info: TickInfo) -> str | None:
+        """While tracking in double support, the one-leg support the person's support detector is
+        about to confirm (its pending switch: the first sign of a lift), else None."""
+        detector = getattr(self.retargeter, "detector", None)
+        if info.mode != "track" or detector is None or detector.state != "double":
+            return None
+        side = detector.pending_target
+        if side not in ("left", "right"):
+            return None
+        return {"left": "right", "right": "left"}[side] if self.config.mirror else side
 
     def leg_targets(self, frame: TargetFrame) -> dict[str, FloatArray]:
         """The legs' targets (torso frame [m]): the robot's standing soles moved by the person's
@@ -693,6 +714,8 @@ def _run(
     pacer = Pacer(realtime, dt)
     stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0}
     watch = FallWatch()
+    lifts = LiftMeter()
+    limited_ticks = 0
     clip_ticks = 0  # ticks within the clip's span (tracked_fraction counts these only)
     lost_in_clip = 0
     next_frame = 0
@@ -760,6 +783,7 @@ def _run(
             measured = np.array([readings[n] for n in JOINT_NAMES])
             counter.add(command[None], measured[None])
             max_clearance = max(max_clearance, _foot_clearance(state, readings, info.support))
+            limited_ticks += _watch_lifts(lifts, t, controller, info, readings, fresh)
             tracking = info.mode == "track"
             body = kinematics.body_fk(readings)
             reached = {chain: body.effector(chain)[:3, 3] for chain in nao.CHAINS}
@@ -822,6 +846,7 @@ def _run(
         "imitation_error": imitation.summary(),
         "skipped_leading_frames": skipped,
         "dt": dt,
+        **_lift_metrics(lifts, controller, limited_ticks * dt),
     }
     return log
 
@@ -889,6 +914,48 @@ class FallWatch:
         return {"fell": self.fell, **self._first}
 
 
+def _watch_lifts(
+    lifts: LiftMeter,
+    t: float,
+    controller: Controller,
+    info: TickInfo,
+    readings: Mapping[str, float],
+    fresh: SkeletonFrame | None,
+) -> bool:
+    """Feed the tick to ``lifts`` (:class:`naoteleop.balance.lifts.LiftMeter`: the person's
+    ankles from the freshest skeleton frame, world z over their leg length); True if the balance
+    limited something this tick (a delayed shift, a refused foot held down)."""
+    detector = getattr(controller.retargeter, "detector", None)
+    if fresh is not None and detector is not None:
+        left, right = fresh.joints.get("left_foot"), fresh.joints.get("right_foot")
+        if (
+            left is not None
+            and right is not None
+            and fresh.is_valid("left_foot")
+            and fresh.is_valid("right_foot")
+        ):
+            dz = float(left[2] - right[2]) / detector.leg_length
+            if math.isfinite(dz):
+                lifts.person_dz = (-dz, dz) if controller.config.mirror else (dz, -dz)
+    frame = controller.frame
+    if frame is not None and info.mode == "track":
+        lifts.add(t, frame.support, lifts.person_dz, lambda side: balance.sole_clearances(readings, side))
+    balancer = controller.balancer
+    return balancer is not None and balancer.limiting
+
+
+def _lift_metrics(lifts: LiftMeter, controller: Controller, limited_s: float) -> dict[str, Any]:
+    """``lift_latency_s`` (per one-leg period of the person, None = no lift), ``refused_lifts``
+    (those periods without a lift plus the lifts the balance aborted) and ``limited_s``."""
+    latencies = lifts.latencies()
+    aborted = controller.balancer.refused_lifts if controller.balancer is not None else 0
+    return {
+        "lift_latency_s": latencies,
+        "refused_lifts": sum(x is None for x in latencies) + aborted,
+        "limited_s": limited_s,
+    }
+
+
 def _foot_clearance(state: RobotState, angles: Mapping[str, float], support: str) -> float:
     """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
     else from FK with the supporting sole flat on the floor (the left one in double support)."""
@@ -906,7 +973,8 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
         "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
-        "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames",
+        "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames", "lift_latency_s",
+        "refused_lifts", "limited_s",
     )  # fmt: skip
     return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
 

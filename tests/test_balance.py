@@ -8,7 +8,7 @@ import urdf_reference as urdf
 from scipy.spatial import ConvexHull
 
 from naoteleop import balance, kinematics, nao, rotations
-from naoteleop.balance.balancer import _flat_ankle
+from naoteleop.balance.ankle import _flat_ankle
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.experiments import START_POSTURE
 

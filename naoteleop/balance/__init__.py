@@ -12,7 +12,7 @@ balance.Balancer(...)``). Plane geometry lives in :mod:`naoteleop.geometry`, til
 :mod:`naoteleop.rotations`; both are re-exported here under their old names.
 """
 
-from naoteleop.balance.balancer import BalanceOutput, Balancer
+from naoteleop.balance.balancer import METHODS, BalanceOutput, Balancer
 from naoteleop.balance.stability import (
     LEG_OF_SIDE,
     OTHER_SIDE,
@@ -33,6 +33,7 @@ from naoteleop.rotations import rotation_from_tilt, tilt_from_rotation
 
 __all__ = [
     "LEG_OF_SIDE",
+    "METHODS",
     "OTHER_SIDE",
     "PHASES",
     "SUPPORTS",

@@ -1,7 +1,23 @@
-"""The static balancer of the NAO's legs: CoM shifting over the support foot, swing foot, tilt.
+"""The balancer of the NAO's legs: CoM shifting over the support foot, swing foot, tilt.
 
-Uses the support state machine of :mod:`naoteleop.balance.support` and the ground frame and
-geometry of :mod:`naoteleop.balance.stability`.
+Uses the support state machine of :mod:`naoteleop.balance.support`, the ground frame and
+geometry of :mod:`naoteleop.balance.stability` and, for ``method="capture"``, the planned shift
+and capture point of :mod:`naoteleop.balance.capture`.
+
+Methods
+    ``"static"`` is the seed's static balance: the CoM is driven over the future support foot by
+    a feedback law capped at ``com_speed_mps`` (a completed shift takes about 1.6 s), and the
+    foot lifts once the CoM is within ``shift_tolerance_m`` of that foot's centre. ``"capture"``
+    is the same machine with the dynamics on top: every change of the CoM's goal (a shift, a
+    recentring) follows a planned trajectory (:class:`~naoteleop.balance.capture.ShiftPlan`:
+    accelerate hard, decelerate gently toward a foot) fed forward to the feet and to the legs'
+    IK (eq. 2.33's velocity term) with the feedback law on top; a shift starts only once the
+    robot has settled (capture point near the CoM, torso tilt within 2 degrees of the reset's;
+    until then the lift is delayed: :attr:`Balancer.delayed`); the foot lifts as soon as the
+    CoM and the capture point are inside the future support sole with their margins; in single
+    support a capture point that leaves the support sole by ``capture_exit_m`` puts the swing
+    foot down (a refused lift, counted in :attr:`Balancer.refused_lifts`: the foot stays down
+    until the person's request changes).
 
 CoM shifting
     As in the seed and Kofinas: the torso is moved over the support foot by moving the feet in the
@@ -40,18 +56,22 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from naoteleop import geometry, ik, kinematics, nao
+from naoteleop.balance.ankle import _flat_ankle_floats
+from naoteleop.balance.capture import CapturePoint, ShiftPlan
 from naoteleop.balance.stability import LEG_OF_SIDE, OTHER_SIDE, FootGeometry, check_support, leg_q
 from naoteleop.balance.support import Phase, SupportState, next_phase
 from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.geometry import Point
 from naoteleop.nao import FloatArray, Side, Support
 from naoteleop.rotations import heading_free, heading_free_rows_of_transpose, tilt_from_rotation, tilt_rows
+
+METHODS: tuple[str, ...] = ("static", "capture")
+"""The balance methods (see the module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +88,8 @@ class BalanceOutput:
         com_target_xy: (2,) where the CoM is being driven, same frame [m].
         swing_offset: (3,) commanded swing-sole offset from its nominal place, ground frame [m].
         sole_targets: {"left", "right": (3,) sole position targets in the torso frame [m]}.
+        capture_xy: (2,) the capture point, same frame as ``com_xy`` [m] (``"static"``: the CoM).
+        capture_margin_m: its signed margin to ``polygon`` [m] (``"static"``: NaN).
     """
 
     leg_angles: dict[str, float]
@@ -79,64 +101,8 @@ class BalanceOutput:
     com_target_xy: FloatArray
     swing_offset: FloatArray
     sole_targets: dict[str, FloatArray] = field(default_factory=dict)
-
-
-def _flat_ankle(side: str, q: FloatArray, R_torso_sole_goal: FloatArray) -> tuple[float, float]:
-    """(ankle pitch, ankle roll) [rad] that turn the sole's normal (z axis) to that of
-    ``R_torso_sole_goal`` given the first four joints of ``q`` (its yaw is the hip's); clipped to
-    the limits.
-
-    Product of exponentials: the links are torso-aligned at q = 0, so ``R_torso_sole(q) =
-    R_upper(q1..q4) Ry(pitch) Rx(roll)`` (the ankle axes are +y then +x at q = 0), and
-    ``Ry(p) Rx(r) e_z = (sin p cos r, -sin r, cos p cos r)``."""
-    gx, gy, gz = np.asarray(R_torso_sole_goal, dtype=float)[:, 2].tolist()
-    q0, q1, q2, q3 = np.asarray(q, dtype=float)[:4].tolist()
-    return _flat_ankle_floats(LEG_OF_SIDE[side], q0, q1, q2, q3, gx, gy, gz)
-
-
-def _flat_ankle_floats(
-    chain_name: str, q0: float, q1: float, q2: float, q3: float, gx: float, gy: float, gz: float
-) -> tuple[float, float]:
-    """:func:`_flat_ankle` on Python floats: the leg's first four angles and the goal normal
-    ``(gx, gy, gz)`` (torso frame)."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = _hip_yaw_rotation_T(chain_name, q0)
-    _, _, lower, upper = _leg_axes(chain_name)
-    # NAO's leg: HipRoll about +x, HipPitch and KneePitch about +y at q = 0 (checked in _leg_axes),
-    # so R_upper = Rot(a1, q1) Rx(q2) Ry(q3 + q4) and v = R_upper^T g is a few scalar rotations.
-    wx = a00 * gx + a01 * gy + a02 * gz
-    wy = a10 * gx + a11 * gy + a12 * gz
-    wz = a20 * gx + a21 * gy + a22 * gz
-    c, s = math.cos(q1), math.sin(q1)
-    wy, wz = c * wy + s * wz, -s * wy + c * wz  # Rx(-q2)
-    c, s = math.cos(q2 + q3), math.sin(q2 + q3)
-    vx, vz = c * wx - s * wz, s * wx + c * wz  # Ry(-(q3 + q4))
-    roll = -math.asin(min(1.0, max(-1.0, wy)))
-    pitch = math.atan2(vx, vz)
-    return min(upper[4], max(lower[4], pitch)), min(upper[5], max(lower[5], roll))
-
-
-@lru_cache(maxsize=16)
-def _hip_yaw_rotation_T(chain_name: str, t: float) -> tuple[tuple[float, float, float], ...]:
-    """Rows of ``Rot(a_0, t)^T`` (the hip yaw-pitch rotation, transposed) as floats; the
-    balancer holds that joint, so this is computed once per value."""
-    K, K2, _, _ = _leg_axes(chain_name)
-    R1 = np.eye(3) + math.sin(t) * K[0] + (1.0 - math.cos(t)) * K2[0]
-    rows = R1.T.tolist()
-    return tuple((float(r[0]), float(r[1]), float(r[2])) for r in rows)
-
-
-@cache
-def _leg_axes(chain_name: str) -> tuple[FloatArray, FloatArray, tuple[float, ...], tuple[float, ...]]:
-    """([a]x (6, 3, 3), [a]x^2 (6, 3, 3), lower limits, upper limits) of a leg, with a_i the
-    zero-pose joint axes in the torso frame."""
-    model = nao.chain(chain_name)
-    axes = kinematics.joint_frames(chain_name, np.zeros(model.dof))[:-1, :3, 2]
-    expected = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    if not np.allclose(axes[1:], expected, atol=1e-12):
-        raise InvalidInputError(f"{chain_name}: leg axes are not (x, y, y, y, x) after the hip yaw-pitch")
-    K = np.array([[[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]] for a in axes])
-    lower, upper = nao.limits(chain_name)
-    return K, K @ K, tuple(lower.tolist()), tuple(upper.tolist())
+    capture_xy: FloatArray = field(default_factory=lambda: np.zeros(2))
+    capture_margin_m: float = math.nan
 
 
 _LLEG, _RLEG = kinematics.BODY_CHAINS.index("LLeg"), kinematics.BODY_CHAINS.index("RLeg")
@@ -147,13 +113,17 @@ class Balancer:
 
     Args:
         solver: IK method, ``"dq"`` or ``"matrix"``.
+        method: ``"static"`` (the seed's) or ``"capture"`` (see the module docstring).
         dt: tick period [s].
         gain: IK gain K [1/s] (``None`` = :data:`naoteleop.ik.DEFAULT_GAIN`).
         damping: damping k [m] of the ``"dq"`` solver (``None`` = the default).
         com_gain: CoM feedback gain [1/s].
         com_speed_mps: cap on the CoM shifting speed [m/s].
-        swing_speed_mps: cap on the swing sole's speed [m/s].
-        min_margin_m: margin over the single foot required before it may carry the robot [m].
+        swing_speed_mps: cap on the swing sole's speed [m/s] (``None``: 0.08, ``"capture"``:
+            0.15).
+        min_margin_m: margin over the single foot required before it may carry the robot [m]
+            (``None``: 0.012, ``"capture"``: 0.008, the capture point's margin being required
+            as well).
         shift_tolerance_m: distance of the CoM to the foot's centre required as well [m].
         tilt_gain: integral gain of the torso-inclination correction [1/s] (3 oscillates in
             the MuJoCo NAO; 0 turns the correction off).
@@ -161,9 +131,40 @@ class Balancer:
         com_feedback: ``"measured"`` (CoM from the measured joints, projected with the measured
             inclination) or ``"model"`` (from the commanded legs, the soles assumed flat).
         max_offset_m: (3,) bounds on |swing offset| per axis [m].
-        max_shift_m: bound on the feet's shift relative to the torso, per ground axis [m].
+        max_shift_m: bound on the feet's shift relative to the torso, per ground axis [m]
+            (``None``: 0.08, ``"capture"``: 0.1).
         max_tilt_correction_rad: bound on the tilt correction, per axis [rad].
         swing_clearance_m: the swing sole rises this high before it moves sideways [m].
+        shift_accel_mps2: ``"capture"``: (strong, gentle) CoM accelerations of a planned shift
+            [m/s^2] (see :mod:`naoteleop.balance.capture`).
+        recenter_accel_mps2: ``"capture"``: acceleration and deceleration of any other planned
+            CoM motion (a recentring) [m/s^2].
+        plan_com_gain: ``"capture"``: the CoM feedback gain while a plan runs [1/s] (the
+            measured CoM lags the command; ``com_gain`` once the plan is done).
+        plan_feed_forward: ``"capture"``: feet motion per planned CoM motion (the legs move
+            with the feet, so the CoM moves less than they do).
+        min_capture_margin_m: ``"capture"``: the capture point's margin to the future support
+            sole required before a lift [m].
+        capture_exit_m: ``"capture"``: in single support, a capture point this far outside
+            the support sole [m] lands the swing foot.
+        capture_com_speed_mps: ``"capture"``: the cap on the CoM shifting speed [m/s].
+        settle_m: ``"capture"``: a shift starts only once the capture point is within this of
+            the CoM (the robot is not still rocking from the last one) [m].
+        landed_m: ``"capture"``: a landing ends once the swing sole is measured this close
+            to the floor [m].
+        swing_margin_m: ``"capture"``: in single support the swing sole moves at full speed
+            while the capture point is this far inside the support sole, slower nearer the
+            edge, and stops at it [m].
+        min_stance_s: ``"capture"``: a shift is planned (fast) only after this long standing still
+            (a walk's steps come faster than the MuJoCo NAO can follow) [s].
+        touchdown_m, touchdown_speed_mps: ``"capture"``: the swing sole's last ``touchdown_m``
+            down are at most ``touchdown_speed_mps`` (a soft landing) [m], [m/s].
+        min_single_s: ``"capture"``: a lifted foot lands no sooner than this after the lift,
+            and only once the capture point is within ``settle_m`` of the CoM [s].
+        settle_tilt_rad: ``"capture"``: a shift starts only with the torso's tilt within this
+            of the reset's and both soles within ``landed_m`` of the floor [rad].
+        emergency_speed_mps: ``"capture"``: the speed of a foot put down because the capture
+            point left the support sole (straight down, no soft touchdown) [m/s].
     """
 
     q: dict[str, FloatArray]
@@ -187,18 +188,61 @@ class Balancer:
         damping: float | None = None,
         com_gain: float = 3.0,
         com_speed_mps: float = 0.04,
-        swing_speed_mps: float = 0.08,
-        min_margin_m: float = 0.012,
+        swing_speed_mps: float | None = None,
+        min_margin_m: float | None = None,
         shift_tolerance_m: float = 0.006,
         tilt_gain: float = 1.0,
         tilt_filter_s: float = 0.05,
         com_feedback: str = "measured",
         max_offset_m: Sequence[float] = (0.08, 0.06, 0.12),
-        max_shift_m: float = 0.08,
+        max_shift_m: float | None = None,
         max_tilt_correction_rad: float = 0.2,
         swing_clearance_m: float = 0.015,
+        method: str = "static",
+        shift_accel_mps2: tuple[float, float] = (1.5, 0.6),
+        recenter_accel_mps2: float = 0.4,
+        plan_com_gain: float = 0.5,
+        plan_feed_forward: float = 1.1,
+        min_capture_margin_m: float = 0.005,
+        capture_exit_m: float = 0.0,
+        capture_com_speed_mps: float = 0.4,
+        settle_m: float = 0.01,
+        landed_m: float = 0.004,
+        swing_margin_m: float = 0.01,
+        min_stance_s: float = 0.8,
+        touchdown_m: float = 0.01,
+        touchdown_speed_mps: float = 0.04,
+        min_single_s: float = 0.4,
+        emergency_speed_mps: float = 0.3,
+        settle_tilt_rad: float = 0.02,
     ) -> None:
         self.solver: ik.Method = ik.check_solver(solver)
+        if method not in METHODS:
+            raise UnknownNameError("balance method", method, METHODS)
+        self.method = method
+        capture = method == "capture"
+        if swing_speed_mps is None:
+            swing_speed_mps = 0.15 if capture else 0.08
+        if min_margin_m is None:
+            min_margin_m = 0.008 if capture else 0.012
+        if max_shift_m is None:
+            max_shift_m = 0.1 if capture else 0.08
+        self.shift_accel_mps2 = (float(shift_accel_mps2[0]), float(shift_accel_mps2[1]))
+        self.plan_com_gain = float(plan_com_gain)
+        self.recenter_accel_mps2 = float(recenter_accel_mps2)
+        self.plan_feed_forward = float(plan_feed_forward)
+        self.min_capture_margin_m = float(min_capture_margin_m)
+        self.capture_exit_m = float(capture_exit_m)
+        self.capture_com_speed_mps = float(capture_com_speed_mps)
+        self.settle_m = float(settle_m)
+        self.landed_m = float(landed_m)
+        self.swing_margin_m = float(swing_margin_m)
+        self.min_stance_s = float(min_stance_s)
+        self.touchdown_m = float(touchdown_m)
+        self.touchdown_speed_mps = float(touchdown_speed_mps)
+        self.min_single_s = float(min_single_s)
+        self.emergency_speed_mps = float(emergency_speed_mps)
+        self.settle_tilt_rad = float(settle_tilt_rad)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -259,7 +303,27 @@ class Balancer:
         self.swing_offset = np.zeros(3)
         self.tilt_correction = np.zeros(2)  # (x, y) [rad]
         self.tilt_filtered = None
+        self.time = 0.0  # [s] since the reset
+        self.plan: ShiftPlan | None = None
+        self._plan_side: Side = "left"  # the sole the plan's points are relative to
+        self.capture = CapturePoint(self.dt)
+        self.capture_xy = (0.0, 0.0)  # relative to the frame sole (ground axes) [m]
+        self.refused_lifts = 0
+        self.emergency = False  # the swing foot lands straight and fast (capture point outside)
+        self._calm_since: float | None = None  # [s] standing settled since
+        self._fast = False  # this shift is planned (it started from a settled stance)
+        self.slowed = False  # this tick, a shift runs the static law (not from a settled stance)
+        self._lifted_at = -math.inf  # [s] the last lift
+        self.delayed = False  # this tick, a requested shift waits for the CoM to settle
+        self._refused: Support | None = None  # a refused request, until the request changes
+        self._last_targets: dict[str, tuple[float, float, float]] | None = None
         self._reset_done = True
+
+    @property
+    def limiting(self) -> bool:
+        """This tick the capture-point safety slowed a shift (the static law: the robot was not
+        standing still), holds a lift back or a refused foot down, or slows the swing foot."""
+        return self.delayed or self.slowed or self._refused is not None
 
     @property
     def support(self) -> Support:
@@ -285,9 +349,12 @@ class Balancer:
         swing_foot_offset: ArrayLike | None = None,
         torso_angle_x: float | None = None,
         torso_angle_y: float | None = None,
+        anticipate: str | None = None,
     ) -> BalanceOutput:
         """One tick; see the module docstring. ``angles`` are the measured joint angles (all
-        joints: the arms' and head's move the CoM)."""
+        joints: the arms' and head's move the CoM). ``anticipate``: ``"capture"`` only: with
+        ``requested_support="double"``, a support the person is about to take (the support
+        detector's unconfirmed switch): the CoM starts shifting toward it, no foot lifts."""
         if not self._reset_done:
             self.reset(angles)
         request = check_support(requested_support)
@@ -309,8 +376,30 @@ class Balancer:
         else:
             R = heading_free_rows_of_transpose(soles[frame_side])
         geo = FootGeometry(R, soles, com_t.tolist(), self._sole_local_xy)
+        self.time += self.dt
+        capture = self.method == "capture"
+        capture_margin = None
+        lift_margin = self.min_capture_margin_m
+        phase_before = self.state.phase
+        fast_ok = False
+        if capture:
+            self.capture.update(geo.com_rel)
+            self.delayed = False
+            calm = phase_before == "stand" and self._settled(geo)
+            self._calm_since = (self.time if self._calm_since is None else self._calm_since) if calm else None
+            fast_ok = self._calm_since is not None and self.time - self._calm_since >= self.min_stance_s
+            pending = (phase_before == "stand" and fast_ok) or (phase_before == "shift" and self._fast)
+            if request == "double" and anticipate in ("left", "right") and pending:
+                request, lift_margin = check_support(anticipate), math.inf  # shift, never lift
+            request = self._capture_safety(geo, request)
+            if phase_before == "shift" and self._fast and self.state.target_side == request:
+                cx, cy = self.capture.point(request)
+                capture_margin = geometry.margin(cx, cy, geo.foot_polygon(request))
+            elif phase_before == "shift":
+                capture_margin = -math.inf  # not from a settled stance: no lift (refused)
 
         x, y, z = self.swing_offset.tolist()
+        support_before = self.state.support
         self.state = next_phase(
             self.state,
             request,
@@ -318,7 +407,17 @@ class Balancer:
             math.sqrt(x * x + y * y + z * z),
             min_margin_m=self.min_margin_m,
             shift_tolerance_m=self.shift_tolerance_m,
+            capture_margin_m=capture_margin,
+            min_capture_margin_m=lift_margin,
+            swing_down=self._swing_down(geo) if capture else True,
         )
+        if capture and self.state.phase == "shift" and phase_before in ("stand", "recenter"):
+            self._fast, self.plan = fast_ok, None  # planned only from a settled stance
+        if capture and self.state.phase in ("stand", "recenter"):
+            self._fast = False
+        self.slowed = capture and self.state.phase == "shift" and not self._fast
+        if capture and self.state.phase == "single" and support_before == "double":
+            self._lifted_at = self.time
         support = self.state.support
         self.stepped = self.stepped or support != "double"
         frame_side = "left" if support == "double" else support
@@ -326,13 +425,26 @@ class Balancer:
         # CoM target, relative to the frame sole
         target = self._com_target(geo, frame_side)
         com_x, com_y = geo.com_rel[frame_side]
-        self._shift_feet(target[0] - com_x, target[1] - com_y)
+        if capture:
+            self.capture_xy = self.capture.point(frame_side)
+        if capture and (self._fast or support != "double"):  # on one foot: always the fast law
+            self._follow_plan(geo, frame_side, target, (com_x, com_y))
+        else:
+            self.plan = None
+            self._shift_feet(target[0] - com_x, target[1] - com_y)
 
         # swing sole offset
         if support == "double":
             self.swing_offset = np.zeros(3)
         else:
-            self._move_swing(offset if self.state.phase == "single" else (0.0, 0.0, 0.0))
+            scale = 1.0
+            if capture and self.state.phase == "single":  # slow the swing as the capture point nears the edge
+                cx, cy = self.capture.point(support)
+                margin = geometry.margin(cx, cy, geo.foot_polygon(support))
+                scale = min(max(margin / self.swing_margin_m, 0.0), 1.0)
+                self.delayed = self.delayed or scale < 1.0
+            goal = offset if self.state.phase == "single" else (0.0, 0.0, 0.0)
+            self._move_swing(goal, scale, direct=capture and self.emergency)
 
         # tilt correction (integral on the torso's inclination error)
         if tilt is not None:
@@ -345,7 +457,15 @@ class Balancer:
 
         R_goal = self._ground_torso_goal_rows()
         targets = self._sole_targets_floats(R_goal)
-        self._solve_legs(targets, R_goal[2])
+        velocities = None
+        if capture and self._last_targets is not None:  # the targets' velocity fed forward
+            last = self._last_targets
+            velocities = {
+                side: tuple((a - b) / self.dt for a, b in zip(t, last[side], strict=True))
+                for side, t in targets.items()
+            }
+        self._last_targets = targets
+        self._solve_legs(targets, R_goal[2], velocities)
 
         polygon = geo.double_polygon(frame_side) if support == "double" else geo.foot_polygon(support)
         return BalanceOutput(
@@ -358,6 +478,8 @@ class Balancer:
             com_target_xy=np.array(target, dtype=float),
             swing_offset=self.swing_offset.copy(),
             sole_targets={side: np.array(t) for side, t in targets.items()},
+            capture_xy=np.array(self.capture_xy if capture else (com_x, com_y)),
+            capture_margin_m=geometry.margin(*self.capture_xy, polygon) if capture else math.nan,
         )
 
     # --- pieces ------------------------------------------------------------------------------
@@ -406,6 +528,92 @@ class Balancer:
             [min(max(shift_x - step_x, -bound), bound), min(max(shift_y - step_y, -bound), bound)]
         )
 
+    def _settled(self, geo: FootGeometry) -> bool:
+        """``"capture"``: the robot stands still on both soles: the capture point within
+        ``settle_m`` of the CoM, the torso's tilt within ``settle_tilt_rad`` of the reset's,
+        both soles within ``landed_m`` of the floor."""
+        cx, cy = self.capture.point("left")
+        x, y = geo.com_rel["left"]
+        if math.hypot(cx - x, cy - y) > self.settle_m:
+            return False
+        tilt = self.tilt_filtered
+        if tilt is not None and max(abs(a - b) for a, b in zip(tilt.tolist(), self.tilt0, strict=True)) > (
+            self.settle_tilt_rad
+        ):
+            return False
+        heights = (geo.sole_height("right", "left"), geo.sole_height("left", "right"))
+        return max(abs(h) for h in heights) <= self.landed_m
+
+    def _capture_safety(self, geo: FootGeometry, request: Support) -> Support:
+        """The request the capture point allows in single support: a capture point outside the
+        support sole by more than ``capture_exit_m`` lands the swing foot at once (a refused
+        lift: the foot stays down until the request changes); a foot lands only from a settled
+        stance (``min_single_s`` after the lift, the capture point near the CoM)."""
+        if self._refused is not None:
+            if request == self._refused:
+                return "double"
+            self._refused = None
+        support = self.state.support
+        if support == "double":
+            self.emergency = False
+        elif self.state.phase == "single":
+            cx, cy = self.capture.point(support)
+            if geometry.margin(cx, cy, geo.foot_polygon(support)) < -self.capture_exit_m:
+                self.refused_lifts += 1  # falling off the sole: the swing foot lands now
+                self._refused = request if request == support else None
+                self.emergency = True
+                return "double"
+            x, y = geo.com_rel[support]
+            young = self.time - self._lifted_at < self.min_single_s
+            if request != support and (young or math.hypot(cx - x, cy - y) > self.settle_m):
+                self.delayed = True  # land from a settled stance
+                return support
+        return request
+
+    def _swing_down(self, geo: FootGeometry) -> bool:
+        """``"capture"``: the swing sole is measured within ``landed_m`` of the floor (with the
+        measured tilt; the support sole's origin taken as on the floor)."""
+        support = self.state.support
+        if support == "double":
+            return True
+        return geo.sole_height(OTHER_SIDE[support], support) < self.landed_m
+
+    def _follow_plan(self, geo: FootGeometry, frame_side: Side, goal: Point, com: Point) -> None:
+        """``"capture"``: move the feet so that the CoM follows a minimum-jerk plan to ``goal``
+        (relative to the sole ``frame_side``): the plan's step fed forward plus the feedback law
+        on the error to the plan; a new plan whenever the goal moves by more than 5 mm."""
+        plan = self.plan
+        if plan is not None and frame_side != self._plan_side:  # re-base on the new frame sole
+            ox, oy = geo.sole_offset(self._plan_side, frame_side)
+            (sx, sy), (gx, gy) = plan.start, plan.goal
+            plan = ShiftPlan((sx + ox, sy + oy), (gx + ox, gy + oy), plan.t0, plan.accel, plan.decel)
+        if plan is None or math.dist(plan.goal, goal) > 0.005:
+            start = com if plan is None else plan.at(self.time)[:2]
+            if math.dist(start, com) > self.settle_m:  # far off the old plan: start from the CoM
+                start = com
+            strong, gentle = self.shift_accel_mps2
+            if self.state.phase == "shift":  # toward one foot: push off the other, stop gently
+                accel, decel = strong, gentle
+            else:  # no hurry: accelerating away from a sole pushes the ZMP to its outer edge
+                accel = decel = self.recenter_accel_mps2
+            plan = ShiftPlan(start, goal, self.time, accel, decel)
+        self.plan, self._plan_side = plan, frame_side
+        x0, y0, _, _ = plan.at(self.time - self.dt)
+        x1, y1, _, _ = plan.at(self.time)
+        gain = (self.com_gain if plan.done(self.time) else self.plan_com_gain) * self.dt
+        ff = self.plan_feed_forward
+        step_x = ff * (x1 - x0) + gain * (x1 - com[0])
+        step_y = ff * (y1 - y0) + gain * (y1 - com[1])
+        cap = self.capture_com_speed_mps * self.dt
+        norm = math.sqrt(step_x * step_x + step_y * step_y)
+        if norm > cap:
+            step_x, step_y = step_x * cap / norm, step_y * cap / norm
+        shift_x, shift_y = self.foot_shift.tolist()
+        bound = self.max_shift_m
+        self.foot_shift = np.array(
+            [min(max(shift_x - step_x, -bound), bound), min(max(shift_y - step_y, -bound), bound)]
+        )
+
     def _checked_offset(self, swing_foot_offset: ArrayLike | None) -> tuple[float, float, float]:
         """The requested swing offset as floats, clipped to ``max_offset_m`` and to z >= 0."""
         if swing_foot_offset is None:
@@ -428,20 +636,28 @@ class Balancer:
     def _leg_angles(self) -> dict[str, float]:
         return dict(zip(self._all_leg_names, self.q["left"].tolist() + self.q["right"].tolist(), strict=True))
 
-    def _move_swing(self, goal: tuple[float, float, float]) -> None:
-        """Rate-limited move of the swing offset toward ``goal``: up before sideways, sideways
-        before down, so the sole never drags along the floor."""
+    def _move_swing(
+        self, goal: tuple[float, float, float], speed_scale: float = 1.0, direct: bool = False
+    ) -> None:
+        """Rate-limited move (``speed_scale`` times ``swing_speed_mps``) of the swing offset toward
+        ``goal``: up before sideways, sideways before down, so the sole never drags along the
+        floor; ``direct``: straight there at ``emergency_speed_mps`` (a foot put down to catch
+        the robot)."""
         cx, cy, cz = self.swing_offset.tolist()
         gx, gy, gz = goal
         clear = self.swing_clearance_m
         dx, dy = gx - cx, gy - cy
-        if math.sqrt(dx * dx + dy * dy) > 1e-4:
+        if direct:
+            speed_scale = self.emergency_speed_mps / self.swing_speed_mps
+        elif math.sqrt(dx * dx + dy * dy) > 1e-4:
             if cz < clear - 1e-9:
                 gx, gy, gz = cx, cy, clear
             else:
                 gz = max(gz, clear)
         dx, dy, dz = gx - cx, gy - cy, gz - cz
-        cap = self.swing_speed_mps * self.dt
+        cap = self.swing_speed_mps * self.dt * speed_scale
+        if dz < 0.0 and self.method == "capture" and cz < self.touchdown_m and not direct:
+            cap = min(cap, self.touchdown_speed_mps * self.dt)  # a soft touchdown
         norm = math.sqrt(dx * dx + dy * dy + dz * dz)
         if norm > cap:
             scale = cap / norm
@@ -489,10 +705,15 @@ class Balancer:
             )
         return targets
 
-    def _solve_legs(self, targets: Mapping[str, Sequence[float]], sole_normal: Sequence[float]) -> None:
-        """One IK step per leg toward ``targets`` (torso frame), the hip yaw-pitch held, the
-        ankles set to keep the sole's normal along ``sole_normal`` (torso frame), rate and
-        position limited."""
+    def _solve_legs(
+        self,
+        targets: Mapping[str, Sequence[float]],
+        sole_normal: Sequence[float],
+        velocities: Mapping[str, Sequence[float]] | None = None,
+    ) -> None:
+        """One IK step per leg toward ``targets`` (torso frame; their ``velocities`` [m/s] fed
+        forward if given), the hip yaw-pitch held, the ankles set to keep the sole's normal along
+        ``sole_normal`` (torso frame), rate and position limited."""
         gx, gy, gz = sole_normal
         for side in ("left", "right"):
             q_prev = self.q[side]
@@ -507,6 +728,7 @@ class Balancer:
                 damping=self.damping,
                 dt=self.dt,
                 fixed=fixed,
+                target_velocity=None if velocities is None else velocities[side],
             )
             q0, q1, q2, q3 = q[:4].tolist()
             q[4], q[5] = _flat_ankle_floats(LEG_OF_SIDE[side], q0, q1, q2, q3, gx, gy, gz)

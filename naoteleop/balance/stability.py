@@ -186,6 +186,16 @@ class FootGeometry:
         vx, vy, vz = T[0][3] - T0[0][3], T[1][3] - T0[1][3], T[2][3] - T0[2][3]
         return r00 * vx + r01 * vy + r02 * vz, r10 * vx + r11 * vy + r12 * vz
 
+    def sole_height(self, side: str, origin_side: str) -> float:
+        """Height [m] of the lowest contact point of sole ``side`` above the origin of sole
+        ``origin_side`` (taken as on the floor), along the ground frame's z."""
+        r20, r21, r22 = self.R[2]
+        T, T0 = self.soles[side], self.soles[origin_side]
+        base = r20 * (T[0][3] - T0[0][3]) + r21 * (T[1][3] - T0[1][3]) + r22 * (T[2][3] - T0[2][3])
+        a = r20 * T[0][0] + r21 * T[1][0] + r22 * T[2][0]  # ground z of the sole's x axis
+        b = r20 * T[0][1] + r21 * T[1][1] + r22 * T[2][1]  # and of its y axis
+        return base + min(a * x + b * y for x, y in self._local[side])
+
     def double_polygon(self, origin_side: str) -> list[Point]:
         """The two-feet polygon in ground axes relative to sole ``origin_side`` (once per tick)."""
         polygon = self._double.get(origin_side)

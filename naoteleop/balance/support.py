@@ -58,6 +58,9 @@ def next_phase(
     *,
     min_margin_m: float,
     shift_tolerance_m: float,
+    capture_margin_m: float | None = None,
+    min_capture_margin_m: float = 0.0,
+    swing_down: bool = True,
 ) -> SupportState:
     """The state after one tick.
 
@@ -68,6 +71,13 @@ def next_phase(
         swing_offset_m: length of the swing sole's offset from its nominal place [m].
         min_margin_m: CoM margin to the future support foot required before the switch [m].
         shift_tolerance_m: distance of the CoM to that foot's centre required as well [m].
+        capture_margin_m: the capture point's margin to the future support foot [m], or
+            ``None`` (the static test). Given, the switch needs it to be at least
+            ``min_capture_margin_m`` (and the CoM margin ``min_margin_m``) instead of the CoM
+            being near the foot's centre: the CoM may still be moving, toward the centre.
+        swing_down: the swing sole is measured on the floor (a landing ends only then, not
+            when its command is back in place: a robot rolled onto one sole's edge still
+            holds the other foot in the air).
     """
     phase = state.phase
     if phase in ("stand", "recenter"):
@@ -90,7 +100,10 @@ def next_phase(
         cx, cy = geo.com_rel[foot]
         px, py = geometry.centroid(polygon)
         dx, dy = px - cx, py - cy
-        near = math.sqrt(dx * dx + dy * dy) <= shift_tolerance_m
+        if capture_margin_m is None:
+            near = math.sqrt(dx * dx + dy * dy) <= shift_tolerance_m
+        else:
+            near = capture_margin_m >= min_capture_margin_m
         if geometry.margin(cx, cy, polygon) >= min_margin_m and near:
             return SupportState(foot, "single", foot)
         return state
@@ -99,6 +112,6 @@ def next_phase(
     # land
     if request == state.support:
         return SupportState(state.support, "single", state.target_side)
-    if swing_offset_m < LANDED_M:
+    if swing_offset_m < LANDED_M and swing_down:
         return SupportState("double", "recenter", None)
     return state
