@@ -163,6 +163,9 @@ class Balancer:
             and only once the capture point is within ``settle_m`` of the CoM [s].
         settle_tilt_rad: ``"capture"``: a shift starts only with the torso's tilt within this
             of the reset's and both soles within ``landed_m`` of the floor [rad].
+        press_m: ``"capture"``: a landing foot back in place but not on the floor (the robot
+            tipped over the support sole's outer edge) goes on down, up to this far below its
+            nominal place, at ``emergency_speed_mps`` [m].
         emergency_speed_mps: ``"capture"``: the speed of a foot put down because the capture
             point left the support sole (straight down, no soft touchdown) [m/s].
     """
@@ -215,6 +218,7 @@ class Balancer:
         min_single_s: float = 0.4,
         emergency_speed_mps: float = 0.3,
         settle_tilt_rad: float = 0.02,
+        press_m: float = 0.03,
     ) -> None:
         self.solver: ik.Method = ik.check_solver(solver)
         if method not in METHODS:
@@ -243,6 +247,7 @@ class Balancer:
         self.min_single_s = float(min_single_s)
         self.emergency_speed_mps = float(emergency_speed_mps)
         self.settle_tilt_rad = float(settle_tilt_rad)
+        self.press_m = float(press_m)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -399,6 +404,7 @@ class Balancer:
                 capture_margin = -math.inf  # not from a settled stance: no lift (refused)
 
         x, y, z = self.swing_offset.tolist()
+        swing_down = self._swing_down(geo) if capture else True
         support_before = self.state.support
         self.state = next_phase(
             self.state,
@@ -409,7 +415,7 @@ class Balancer:
             shift_tolerance_m=self.shift_tolerance_m,
             capture_margin_m=capture_margin,
             min_capture_margin_m=lift_margin,
-            swing_down=self._swing_down(geo) if capture else True,
+            swing_down=swing_down,
         )
         if capture and self.state.phase == "shift" and phase_before in ("stand", "recenter"):
             self._fast, self.plan = fast_ok, None  # planned only from a settled stance
@@ -444,6 +450,9 @@ class Balancer:
                 scale = min(max(margin / self.swing_margin_m, 0.0), 1.0)
                 self.delayed = self.delayed or scale < 1.0
             goal = offset if self.state.phase == "single" else (0.0, 0.0, 0.0)
+            if capture and self.state.phase == "land" and not swing_down and abs(x) + abs(y) < 1e-3:
+                goal = (0.0, 0.0, -self.press_m)  # tipped away from it: press the foot down
+                self.emergency = True
             self._move_swing(goal, scale, direct=capture and self.emergency)
 
         # tilt correction (integral on the torso's inclination error)
