@@ -465,6 +465,8 @@ class Controller:
         detector = getattr(self.retargeter, "detector", None)
         if info.mode != "track" or detector is None or detector.state != "double":
             return None
+        if detector.pending_since is None or detector.pending_count < 1:  # no switch pending
+            return None
         side = detector.pending_target
         if side not in ("left", "right"):
             return None
@@ -545,10 +547,13 @@ class Controller:
         return eased
 
     def ease_step(self) -> FloatArray:
-        """One tick toward the safe posture (for stopping). With ``wb``, the QP first puts a lifted
-        foot down and recentres the CoM; then, standing, the joints ease straight to it."""
+        """One tick toward the safe posture (for stopping). With ``wb``, every tick is a QP step
+        toward the eased posture: it first puts a lifted foot down and recentres the CoM, and it
+        keeps the CoM over the feet while the legs ease (easing the joints straight to StandInit
+        after a step made the MuJoCo NAO fall while stopping: left-leg-raise, a fall that no run
+        counted before the stop phase was watched)."""
         wb = self.wholebody
-        if wb is not None and (wb.support != "double" or wb.phase != "stand"):
+        if wb is not None:
             info = TickInfo(mode="ease", targets={}, support="double")
             self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
             return self.q.copy()

@@ -8,16 +8,25 @@ Methods
     ``"static"`` is the seed's static balance: the CoM is driven over the future support foot by
     a feedback law capped at ``com_speed_mps`` (a completed shift takes about 1.6 s), and the
     foot lifts once the CoM is within ``shift_tolerance_m`` of that foot's centre. ``"capture"``
-    is the same machine with the dynamics on top: every change of the CoM's goal (a shift, a
-    recentring) follows a planned trajectory (:class:`~naoteleop.balance.capture.ShiftPlan`:
-    accelerate hard, decelerate gently toward a foot) fed forward to the feet and to the legs'
-    IK (eq. 2.33's velocity term) with the feedback law on top; a shift starts only once the
-    robot has settled (capture point near the CoM, torso tilt within 2 degrees of the reset's;
-    until then the lift is delayed: :attr:`Balancer.delayed`); the foot lifts as soon as the
-    CoM and the capture point are inside the future support sole with their margins; in single
-    support a capture point that leaves the support sole by ``capture_exit_m`` puts the swing
-    foot down (a refused lift, counted in :attr:`Balancer.refused_lifts`: the foot stays down
-    until the person's request changes).
+    is the same machine with the dynamics on top (measured in MuJoCo on the real-motion corpus):
+
+    * a shift that starts from a *settled stance* (standing still for ``min_stance_s``: capture
+      point within ``settle_m`` of the CoM, tilt within ``settle_tilt_rad`` of the reset's, both
+      soles on the floor) follows a planned trajectory
+      (:class:`~naoteleop.balance.capture.ShiftPlan`: accelerate hard, decelerate gently toward
+      a foot) fed forward to the feet and to the legs' IK (eq. 2.33's velocity term) with a
+      weak feedback on top; it may start on the support detector's unconfirmed switch (the
+      ``anticipate`` argument: the CoM moves, no foot lifts), and the foot lifts as soon as the
+      CoM and the capture point are inside the future support sole with their margins;
+    * any other shift (a walk's next step, a hop, the robot still rocking) runs the static law
+      and lifts nothing (:attr:`Balancer.slowed`; the person's one-leg period ends without a
+      lift: a refused lift for the run's metrics). Lifting at a walk's or a hop's tempo made the
+      MuJoCo NAO roll over a sole's edge and fall in every such clip of the corpus;
+    * on one foot the CoM is held by the planned law, the swing foot slows as the capture point
+      nears the support sole's edge, a foot lands no sooner than ``min_single_s`` after the lift
+      and from a settled stance, a capture point that leaves the support sole lands the swing
+      foot at once (straight down, :attr:`Balancer.refused_lifts`), and a landing ends only when
+      the swing sole is measured on the floor (pressed down if the robot tipped away from it).
 
 CoM shifting
     As in the seed and Kofinas: the torso is moved over the support foot by moving the feet in the
@@ -45,6 +54,11 @@ Tick-level API (call every ``dt``)::
 ``torso_angle_x/y=None`` where the robot does not measure its inclination (the kinematic backend):
 the support sole is then assumed flat and no tilt correction is made. ``out.leg_angles`` are
 inside the joint limits and within ``velocity * dt`` of the previous command.
+
+This module is over 500 lines (issue 13's rule): the capture method's pieces (the settled-stance
+test, the refusals and the emergency landing, the planned shift's feet law) read and write the
+balancer's tick state, and the constructor documents two methods' parameters. The next split is
+that state into a class of :mod:`naoteleop.balance.capture` with the balancer calling it.
 
 The tick's arithmetic on 2- and 3-vectors is done on Python floats (numpy's per-call overhead
 dominates at that size) with the one implementation of each formula in :mod:`naoteleop.geometry`
