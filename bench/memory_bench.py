@@ -27,30 +27,53 @@ from typing import Any
 
 import numpy as np
 
+from naoteleop.nao import FloatArray
+from naoteleop.skeleton import Motion, SkeletonFrame
+
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "bench" / "results"
 GOAL_RATIO = 1.10
 
 
-class LoopedMotion:
-    """A motion played over and over for ``minutes`` (frames made on demand, so that the input
-    itself takes no memory that grows with the session)."""
+class LoopedMotion(Motion):
+    """A motion played over and over for ``minutes``: a :class:`Motion` whose frames are made on
+    demand from the base clip, so that the input takes no memory that grows with the session
+    beyond its (N,) times (8 bytes a frame)."""
 
-    def __init__(self, base: Any, minutes: float) -> None:
-        self.base = base
-        self.period = float(base.times[-1] - base.times[0]) + 1.0 / base.fps
-        self.n_base = len(base)
-        count = int(minutes * 60.0 / self.period * self.n_base)
-        laps, index = np.divmod(np.arange(count), self.n_base)
-        self.times = base.times[index] - base.times[0] + laps * self.period
-        self.joint_names = base.joint_names
-        self.source = f"{base.source} looped {minutes:g} min"
+    def __init__(self, base: Motion, minutes: float, times: FloatArray | None = None) -> None:
+        period = float(base.times[-1] - base.times[0]) + 1.0 / base.fps
+        if times is None:
+            count = int(minutes * 60.0 / period * len(base))
+            laps, index = np.divmod(np.arange(count), len(base))
+            times = base.times[index] - base.times[0] + laps * period
+        for name, value in (
+            ("joint_names", base.joint_names), ("positions", base.positions), ("times", times),
+            ("valid", base.valid), ("fps", base.fps), ("source", f"{base.source} looped {minutes:g} min"),
+            ("meta", dict(base.meta)), ("base", base), ("period", period), ("minutes", minutes),
+        ):  # fmt: skip
+            object.__setattr__(self, name, value)
 
-    def __len__(self) -> int:
-        return len(self.times)
+    def frame(self, i: int) -> SkeletonFrame:
+        n = len(self.times)
+        if not -n <= i < n:
+            raise IndexError(f"frame {i} out of range 0..{n - 1}")
+        base: Motion = self.base  # type: ignore[attr-defined]
+        i %= n
+        return dataclasses.replace(base.frame(i % len(base)), time=float(self.times[i]))
 
-    def frame(self, i: int) -> Any:
-        return dataclasses.replace(self.base.frame(i % self.n_base), time=float(self.times[i]))
+    def __getitem__(self, key: slice) -> Motion:
+        start, stop, step = key.indices(len(self.times))
+        base: Motion = self.base  # type: ignore[attr-defined]
+        if step == 1 and start % len(base) == 0 and stop == len(self.times):  # the run's motion[skipped:]
+            return LoopedMotion(base, self.minutes, self.times[start:])  # type: ignore[attr-defined]
+        if step == 1 and stop <= len(base):  # continuous_start's first second
+            return base[start:stop]
+        raise ValueError(f"LoopedMotion[{key}]: not supported by the bench")
+
+
+def _peak_rss_mb() -> float:
+    """The process's peak resident set size so far [MB] (``ru_maxrss`` is in KiB on Linux)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
 def child(minutes: float) -> dict[str, Any]:
@@ -61,7 +84,9 @@ def child(minutes: float) -> dict[str, Any]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         options = controller.RunOptions(log_dir=Path(tmp) / "timeseries", tail_s=0.0)
-        log = controller.run(motion, KinematicRobot(), controller.ControllerConfig(), options)  # type: ignore[arg-type]
+        start_mb = _peak_rss_mb()
+        log = controller.run(motion, KinematicRobot(), controller.ControllerConfig(), options)
+        run_mb = _peak_rss_mb()
         log.metrics = controller.run_metrics(log)
         report.write_report(log, Path(tmp) / "report")
         stream_mb = sum(f.stat().st_size for f in (Path(tmp) / "timeseries").iterdir()) / 1e6
@@ -72,7 +97,9 @@ def child(minutes: float) -> dict[str, Any]:
         "rows_in_memory": len(log.times),
         "stride": log.stride,
         "stream_mb": round(stream_mb, 1),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "peak_rss_at_start_mb": start_mb,
+        "peak_rss_after_run_mb": run_mb,
+        "peak_rss_mb": _peak_rss_mb(),
         "wall_s": round(wall, 1),
         "fell": log.metrics.get("fell"),
         "limit_violations": log.metrics.get("limit_violations"),

@@ -86,6 +86,71 @@ class RunLog:
 # --- Running statistics ------------------------------------------------------------------------
 
 
+class LogHistogram:
+    """Counts of positive values in log-spaced bins: constant memory for quantiles of any number
+    of values, to a documented resolution.
+
+    Bin k holds the values in ``[lo * ratio**k, lo * ratio**(k + 1))``; values below ``lo`` go to
+    the first bin, values at or above ``hi`` to the last. A quantile is numpy's default (linear
+    interpolation between the order statistics at ranks ``floor`` and ``ceil`` of
+    ``q * (n - 1)``), each order statistic taken as its bin's geometric centre, clamped to the
+    exact minimum and maximum seen: within ``sqrt(ratio) - 1`` (0.5 % for the default 1.01) of
+    numpy's value for values in ``[lo, hi)``. Non-finite values are ignored.
+
+    Args:
+        lo, hi: the range resolved, ``0 < lo < hi`` (in the values' unit).
+        ratio: the width of a bin, upper over lower edge (> 1).
+    """
+
+    def __init__(self, lo: float, hi: float, ratio: float = 1.01) -> None:
+        if not (0.0 < lo < hi and ratio > 1.0):
+            raise ValueError(f"LogHistogram: need 0 < lo < hi and ratio > 1, got {lo}, {hi}, {ratio}")
+        self.lo, self.ratio = float(lo), float(ratio)
+        self._log_ratio = math.log(ratio)
+        self.counts = np.zeros(math.ceil(math.log(hi / lo) / self._log_ratio), dtype=np.int64)
+        self.n = 0
+        self.min = math.inf
+        self.max = -math.inf
+
+    def add(self, values: FloatArray) -> None:
+        """Count (k,) values (the non-finite ones are left out)."""
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        v = v[np.isfinite(v)]
+        if len(v) == 0:
+            return
+        with np.errstate(divide="ignore", invalid="ignore"):  # zero and negative values: bin 0
+            k = np.floor(np.log(np.maximum(v, self.lo) / self.lo) / self._log_ratio)
+        index = np.clip(k, 0, len(self.counts) - 1).astype(np.intp)
+        self.counts += np.bincount(index, minlength=len(self.counts))
+        self.n += len(v)
+        self.min = min(self.min, float(v.min()))
+        self.max = max(self.max, float(v.max()))
+
+    def _order_statistic(self, cumulative: np.ndarray, rank: int) -> float:
+        b = int(np.searchsorted(cumulative, rank, side="right"))
+        centre = self.lo * math.exp((b + 0.5) * self._log_ratio)
+        return min(max(centre, self.min), self.max)
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q``-quantile (0 <= q <= 1) of the values counted, or None if there are none."""
+        if self.n == 0:
+            return None
+        cumulative = np.cumsum(self.counts)
+        rank = q * (self.n - 1)
+        below = math.floor(rank)
+        low = self._order_statistic(cumulative, below)
+        if rank == below:
+            return low
+        high = self._order_statistic(cumulative, below + 1)
+        return low + (rank - below) * (high - low)
+
+
+TICK_US_RANGE = (0.1, 1e9)
+"""The tick times [us] :class:`RunStats` resolves to 1 % (0.1 us to 1000 s)."""
+PERIOD_S_RANGE = (1e-6, 1e4)
+"""The tick periods [s] :class:`RunStats` resolves to 1 %."""
+
+
 class RunStats:
     """Running statistics of a run's ticks, fed in chunks of rows in time order.
 
@@ -94,8 +159,10 @@ class RunStats:
     where both are finite [m]}, ``tick_us`` {median, p99} [us], ``single_support_s`` (tick i lasts
     until tick i+1, the last one the median tick period), ``min_com_margin_m`` over the ticks on
     one foot, ``min_com_margin_all_m`` over all ticks, ``max_torso_tilt_deg`` (None where
-    nothing finite was seen). Tick times and tick periods are kept (16 bytes a tick) for the
-    exact median and percentile; everything else is a few numbers.
+    nothing finite was seen). Memory does not grow with the ticks: the tick times' median and p99
+    and the median tick period come from :class:`LogHistogram` counts (within 0.5 % of the exact
+    values over :data:`TICK_US_RANGE` and :data:`PERIOD_S_RANGE`); everything else is exact, a
+    few numbers.
     """
 
     def __init__(self) -> None:
@@ -105,8 +172,8 @@ class RunStats:
         self._sq: dict[str, float] = {}
         self._count: dict[str, int] = {}
         self._max: dict[str, float] = {}
-        self._ticks: list[FloatArray] = []
-        self._periods: list[FloatArray] = []
+        self._ticks = LogHistogram(*TICK_US_RANGE)
+        self._periods = LogHistogram(*PERIOD_S_RANGE)
         self._single_s = 0.0
         self._last_single = False
         self._min_margin = math.inf
@@ -144,7 +211,7 @@ class RunStats:
             durations = np.where(np.isfinite(own) & (own > 0), own, 0.0)
             on_one_foot = np.asarray(single[:-1], dtype=bool)
             self._single_s += float(np.sum(durations[on_one_foot]))
-            self._periods.append(periods[np.isfinite(periods) & (periods > 0)])
+            self._periods.add(periods[np.isfinite(periods) & (periods > 0)])
         self._last_single = bool(single[-1])
         self.frames += len(t)
         all_margins = np.asarray(com_margin_m, dtype=np.float64)
@@ -159,8 +226,7 @@ class RunStats:
         tilt = tilt[np.isfinite(tilt)]
         if len(tilt):
             self._max_tilt = max(self._max_tilt, float(tilt.max()))
-        ticks = np.asarray(tick_us, dtype=np.float64)
-        self._ticks.append(ticks[np.isfinite(ticks)])
+        self._ticks.add(tick_us)
         for chain, err in errors.items():
             e = np.asarray(err, dtype=np.float64)
             e = e[np.isfinite(e)]
@@ -177,20 +243,15 @@ class RunStats:
                 "rms_error_m": math.sqrt(self._sq[chain] / count) if count else None,
                 "max_error_m": self._max[chain] if count else None,
             }
-        ticks = np.concatenate(self._ticks) if self._ticks else np.zeros(0)
         single_s = self._single_s
         if self._last_single and self.frames:  # the last tick lasts the median tick period
-            periods = np.concatenate(self._periods) if self._periods else np.zeros(0)
-            single_s += float(np.median(periods)) if len(periods) else 0.0
+            single_s += self._periods.quantile(0.5) or 0.0
         both = math.isfinite(self._t_first) and math.isfinite(self._t_last)
         return {
             "frames": self.frames,
             "duration_s": self._t_last - self._t_first if both and self.frames >= 2 else 0.0,
             "chains": chains,
-            "tick_us": {
-                "median": float(np.median(ticks)) if len(ticks) else None,
-                "p99": float(np.percentile(ticks, 99)) if len(ticks) else None,
-            },
+            "tick_us": {"median": self._ticks.quantile(0.5), "p99": self._ticks.quantile(0.99)},
             "single_support_s": single_s,
             "min_com_margin_m": self._min_margin if math.isfinite(self._min_margin) else None,
             "min_com_margin_all_m": self._min_margin_all if math.isfinite(self._min_margin_all) else None,
@@ -290,17 +351,19 @@ class _Buffer:
 
     def __post_init__(self) -> None:
         n, j, c = self.capacity, self.joints, self.chains
-        self.t = np.empty(n)
-        self.commanded = np.empty((n, j))
-        self.measured = np.empty((n, j))
-        self.support = np.empty(n, dtype=np.int8)
-        self.com_xy = np.empty((n, 2))
-        self.polygon = np.empty((n, MAX_POLYGON_VERTICES, 2))
-        self.margin = np.empty(n)
-        self.tilt = np.empty(n)
-        self.tick = np.empty(n)
-        self.targets = np.empty((n, c, 3))
-        self.reached = np.empty((n, c, 3))
+        # filled, not np.empty: the pages are resident from the start, so that the memory a run
+        # takes is its bound from the first tick, not a figure creeping up to it
+        self.t = np.full(n, np.nan)
+        self.commanded = np.full((n, j), np.nan)
+        self.measured = np.full((n, j), np.nan)
+        self.support = np.zeros(n, dtype=np.int8)
+        self.com_xy = np.full((n, 2), np.nan)
+        self.polygon = np.full((n, MAX_POLYGON_VERTICES, 2), np.nan)
+        self.margin = np.full(n, np.nan)
+        self.tilt = np.full(n, np.nan)
+        self.tick = np.full(n, np.nan)
+        self.targets = np.full((n, c, 3), np.nan)
+        self.reached = np.full((n, c, 3), np.nan)
 
     COLUMNS = ("t", "commanded", "measured", "support", "com_xy", "polygon", "margin", "tilt", "tick",
                "targets", "reached")  # fmt: skip
@@ -431,26 +494,25 @@ class RunLogWriter:
             file.close()
 
     def finish(self) -> RunLog:
-        """The :class:`RunLog`: the decimated rows, the exact summary of every tick."""
+        """The :class:`RunLog`: the decimated rows (views of the writer's buffer, not copies: the
+        writer is done with them), the summary of every tick."""
         self.close()
         k = self._kept
-        polygons = []
-        for poly in k.column("polygon"):
-            polygons.append(poly[np.all(np.isfinite(poly), axis=1)].copy())
+        polygons = [poly[np.all(np.isfinite(poly), axis=1)].copy() for poly in k.column("polygon")]
         targets, reached = k.column("targets"), k.column("reached")
         return RunLog(
-            times=k.column("t").copy(),
+            times=k.column("t"),
             joint_names=self.joint_names,
-            commanded=k.column("commanded").copy(),
-            measured=k.column("measured").copy(),
-            targets={c: targets[:, ci].copy() for ci, c in enumerate(self.chains)},
-            reached={c: reached[:, ci].copy() for ci, c in enumerate(self.chains)},
+            commanded=k.column("commanded"),
+            measured=k.column("measured"),
+            targets={c: targets[:, ci] for ci, c in enumerate(self.chains)},
+            reached={c: reached[:, ci] for ci, c in enumerate(self.chains)},
             support=tuple(SUPPORTS[int(s)] for s in k.column("support")),
-            com_xy=k.column("com_xy").copy(),
+            com_xy=k.column("com_xy"),
             polygons=polygons,
-            com_margin_m=k.column("margin").copy(),
-            torso_tilt_deg=k.column("tilt").copy(),
-            tick_us=k.column("tick").copy(),
+            com_margin_m=k.column("margin"),
+            torso_tilt_deg=k.column("tilt"),
+            tick_us=k.column("tick"),
             stride=self.stride,
             summary=self.stats.summary(),
             stream_dir=self.stream_dir,

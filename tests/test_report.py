@@ -87,9 +87,10 @@ def test_metrics_match_hand_computed_values() -> None:
     assert m["chains"]["LArm"]["max_error_m"] == pytest.approx(RAMP_MAX, rel=1e-12)
     assert m["chains"]["LLeg"] == {"rms_error_m": 0.0, "max_error_m": 0.0}
     # ticks 1..200 in us: median of an even count is the mean of the 100th and 101st; numpy's
-    # linear 99th percentile sits at rank 0.99 * 199 = 197.01 (0-based) -> 198.01
-    assert m["tick_us"]["median"] == pytest.approx(100.5)
-    assert m["tick_us"]["p99"] == pytest.approx(198.01)
+    # linear 99th percentile sits at rank 0.99 * 199 = 197.01 (0-based) -> 198.01; the run log's
+    # histogram resolves tick times to 0.5 % (runlog.LogHistogram)
+    assert m["tick_us"]["median"] == pytest.approx(100.5, rel=0.005)
+    assert m["tick_us"]["p99"] == pytest.approx(198.01, rel=0.005)
     assert m["single_support_s"] == pytest.approx(80 * DT, abs=1e-9)
     assert m["min_com_margin_m"] == pytest.approx(0.004)
     assert m["max_torso_tilt_deg"] == pytest.approx(7.5)
