@@ -14,6 +14,7 @@ without pyplot (no global backend switch, safe beside a GUI).
 
 from __future__ import annotations
 
+import gc
 import html
 import json
 import math
@@ -128,8 +129,20 @@ def _new_figure(**kwargs: Any) -> Any:
     return Figure(layout="constrained", **kwargs)
 
 
+AGG_PATH_CHUNK = 200
+"""Agg draws a line in pieces of this many vertices: its rasteriser holds the cells of one piece,
+not of a whole 8192-point curve (a long run's plots took memory growing with the curve length)."""
+
+
 def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=100)  # Figure without a pyplot manager: PNG through the Agg canvas
+    from matplotlib import rc_context
+
+    with rc_context({"agg.path.chunksize": AGG_PATH_CHUNK}):  # rcParams read while drawing
+        fig.savefig(path, dpi=100)  # Figure without a pyplot manager: PNG through the Agg canvas
+    # the figure's artists hold the curves' data in reference cycles that would wait for the
+    # collector, each figure's memory on top of the last: free them before the next plot
+    fig.clear()
+    gc.collect()
     return path
 
 

@@ -3,6 +3,8 @@ stride-th one, and the running statistics equal those of the whole arrays."""
 
 from __future__ import annotations
 
+import gc
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +12,8 @@ import pytest
 
 from naoteleop import controller, report, safety, sources
 from naoteleop.robots.kinematic import KinematicRobot
-from naoteleop.runlog import RunLog, RunLogWriter, summarise
+from naoteleop.runlog import LogHistogram, RunLog, RunLogWriter, summarise
+from naoteleop.skeleton import Motion
 
 NAMES = ("LKneePitch", "RKneePitch", "LShoulderPitch")
 CHAINS = ("LArm", "RArm")
@@ -89,6 +92,8 @@ def test_stream_decimation_and_statistics(tmp_path: Path, n: int, max_rows: int,
     ):
         assert streamed[key] == pytest.approx(exact[key], rel=1e-12), key
     assert streamed["tick_us"] == exact["tick_us"]
+    for key, q in (("median", 50), ("p99", 99)):  # the histogram's resolution (LogHistogram)
+        assert streamed["tick_us"][key] == pytest.approx(np.percentile(whole.tick_us, q), rel=0.005)
     for chain in CHAINS:
         for key in ("rms_error_m", "max_error_m"):
             assert streamed["chains"][chain][key] == pytest.approx(exact["chains"][chain][key], rel=1e-12)
@@ -121,3 +126,66 @@ def test_a_run_streams_its_ticks_and_its_metrics_are_exact(tmp_path: Path) -> No
     )
     assert metrics["frames"] == len(commanded)
     assert report.compute_metrics(log)["single_support_s"] > 1.0
+
+
+@pytest.mark.parametrize("kind", ["lognormal", "sparse", "constant"])
+def test_histogram_quantiles_are_numpy_percentiles_to_its_resolution(kind: str) -> None:
+    """LogHistogram: numpy's linear percentiles to 0.5 % (1 % bins), fed in uneven chunks, with
+    non-finite values left out."""
+    rng = np.random.default_rng(7)
+    values = {
+        "lognormal": rng.lognormal(np.log(300.0), 0.8, 50_000),  # tick times [us]
+        "sparse": np.array([120.0, 130.0, 5000.0, 90_000.0, 91_000.0]),  # interpolating across gaps
+        "constant": np.full(1000, 0.01),  # every tick period the same: the exact value
+    }[kind]
+    hist = LogHistogram(1e-6, 1e9)
+    assert hist.quantile(0.5) is None
+    for chunk in np.array_split(values, 7):
+        hist.add(np.concatenate([chunk, [np.nan, np.inf]]))
+    assert hist.n == len(values)
+    for q in (0.0, 0.01, 0.25, 0.5, 0.9, 0.99, 1.0):
+        assert hist.quantile(q) == pytest.approx(np.percentile(values, 100 * q), rel=0.005), q
+    assert hist.quantile(0.0) == values.min() and hist.quantile(1.0) == values.max()
+    assert len(hist.counts) < 4000  # fixed size: 1 % bins over 15 decades
+    with pytest.raises(ValueError, match="lo < hi"):
+        LogHistogram(1.0, 0.5)
+
+
+def _looped(base: Motion, laps: int) -> Motion:
+    """``base`` played ``laps`` times in a row (one Motion, made before any measurement)."""
+    period = float(base.times[-1] - base.times[0]) + 1.0 / base.fps
+    times = np.concatenate([base.times - base.times[0] + lap * period for lap in range(laps)])
+    return Motion(
+        base.joint_names,
+        np.tile(base.positions, (laps, 1, 1)),
+        times,
+        np.tile(base.valid, (laps, 1)),
+        fps=base.fps,
+        source=f"{base.source} x{laps}",
+    )
+
+
+def test_memory_held_during_a_run_does_not_grow_with_its_ticks(tmp_path: Path) -> None:
+    """Bounded memory (issue 14): the Python allocations a run still holds after N ticks and after
+    4N ticks (tracemalloc, after a collection) differ by less than a bound that a few bytes kept
+    per tick would exceed (16 B a tick, the tick times once kept for the exact median, give 48 kB
+    here; the run log's chunks and decimated copy are allocated at the start)."""
+    n = 1000
+    held: dict[int, int] = {}
+
+    def on_tick(event: controller.TickEvent) -> None:
+        k = round(event.t / 0.01)
+        if k in (n, 4 * n):
+            gc.collect()
+            held[k] = tracemalloc.get_traced_memory()[0]
+
+    motion = _looped(sources.synthetic("left-leg-raise"), 6)  # 48 s: more than 4N ticks of 10 ms
+    options = controller.RunOptions(log_dir=tmp_path / "ts", tail_s=0.0, on_tick=on_tick)
+    tracemalloc.start()
+    try:
+        log = controller.run(motion, KinematicRobot(), controller.ControllerConfig(), options)
+    finally:
+        tracemalloc.stop()
+    assert log.summary is not None and log.summary["frames"] > 4 * n
+    growth = held[4 * n] - held[n]
+    assert growth < 16_000, f"{growth} B more held after {4 * n} ticks than after {n} ({growth / (3 * n):.1f} B a tick)"
