@@ -1,21 +1,11 @@
-"""Experiment report: metrics of a run, plots like the seed's figures 4.2-4.9, and HTML pages.
-
-* :func:`compute_metrics` - the numbers of one :class:`~naoteleop.runlog.RunLog`.
-* :func:`write_report` - ``metrics.json``, PNG plots and a self-contained ``index.html`` for a run.
-* :func:`write_summary` - ``summary.json``, ``summary.md`` and ``index.html`` over several runs.
-* :func:`format_table` - the same table as plain text for a terminal.
-
-JSON output holds only plain ``float``/``int``/``str``/``bool``/``None``: an undefined value (no
-data, NaN or infinite input) is written as ``null``, never as ``NaN``.
+"""The plots of a report, like the seed's figures 4.2-4.9: trajectories, errors, balance, joints,
+tick times, several runs compared, a balance experiment.
 
 matplotlib is imported lazily inside the plotting functions; figures are drawn with the Agg canvas
-without pyplot (no global backend switch, safe beside a GUI).
-"""
+without pyplot (no global backend switch, safe beside a GUI)."""
 
 from __future__ import annotations
 
-import html
-import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -23,46 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from naoteleop import runlog
 from naoteleop.errors import DependencyMissingError
 from naoteleop.nao import FloatArray
+from naoteleop.report.metrics import chain_errors, chains_of
 from naoteleop.runlog import RunLog
 
-CHAIN_ORDER = ("LArm", "RArm", "LLeg", "RLeg", "Head")
 SUPPORT_COLOURS = {"double": "tab:green", "left": "tab:blue", "right": "tab:orange"}
 #: The views of the seed's trajectory figures: (title, horizontal axis, vertical axis), torso frame.
 VIEWS = (("front (y-z)", 1, 2), ("side (x-z)", 0, 2), ("top (x-y)", 0, 1))
 _AXIS = "xyz"
-
-
-# ----------------------------------------------------------------------------------------------
-# Metrics
-
-
-def _finite_or_none(value: Any) -> float | None:
-    v = float(value)
-    return v if math.isfinite(v) else None
-
-
-def jsonable(value: Any) -> Any:
-    """``value`` with numpy scalars/arrays made plain Python and NaN/inf replaced by None."""
-    if isinstance(value, Mapping):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return _finite_or_none(value)
-    if value is None or isinstance(value, str):
-        return value
-    if isinstance(value, Path):
-        return str(value)
-    return str(value)
 
 
 def _tick_durations(times: FloatArray) -> FloatArray:
@@ -76,46 +35,6 @@ def _tick_durations(times: FloatArray) -> FloatArray:
     last = float(np.median(good)) if len(good) else 0.0
     out = np.append(dt, last)
     return np.where(np.isfinite(out) & (out > 0), out, 0.0)
-
-
-def chain_errors(run: RunLog) -> dict[str, FloatArray]:
-    """{chain: (N,) |reached - target| [m]} (:func:`naoteleop.runlog.chain_errors`), in
-    :data:`CHAIN_ORDER`."""
-    errors = runlog.chain_errors(run)
-    return {chain: errors[chain] for chain in _chains(run)}
-
-
-def _chains(run: RunLog) -> list[str]:
-    common = [c for c in run.targets if c in run.reached]
-    return sorted(common, key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else 99, c))
-
-
-def compute_metrics(run: RunLog, **extra: Any) -> dict[str, Any]:
-    """The metrics of a run, JSON-ready (None where undefined): the statistics of every tick,
-    :func:`naoteleop.runlog.summarise` (keys ``frames``, ``duration_s``, ``chains``, ``tick_us``,
-    ``single_support_s``, ``min_com_margin_m`` over the ticks on one foot,
-    ``min_com_margin_all_m`` over all ticks, ``max_torso_tilt_deg``; see
-    :class:`naoteleop.runlog.RunStats`).
-
-    ``extra`` keyword values (``source``, ``solver``, ``gain``, ``fell``, ...) are merged in last
-    (they win over computed keys of the same name).
-    """
-    metrics = runlog.summarise(run)
-    metrics["chains"] = {
-        chain: metrics["chains"][chain] for chain in _chains(run) if chain in metrics["chains"]
-    }
-    metrics.update(extra)
-    return jsonable(metrics)
-
-
-def write_json(value: Any, path: Path) -> Path:
-    """Write ``value`` as JSON with NaN/inf as null (``allow_nan=False`` guards the result)."""
-    path.write_text(json.dumps(jsonable(value), indent=2, allow_nan=False) + "\n", "utf8")
-    return path
-
-
-# ----------------------------------------------------------------------------------------------
-# Plots
 
 
 def _new_figure(**kwargs: Any) -> Any:
@@ -449,7 +368,7 @@ def write_plots(run: RunLog, out_dir: Path) -> list[tuple[str, Path]]:
     n = len(run.times)
     if n == 0:
         return out
-    for chain in _chains(run):
+    for chain in chains_of(run):
         if _has_data(run.reached[chain]) or _has_data(run.targets[chain]):
             out.append(
                 (
@@ -457,7 +376,7 @@ def write_plots(run: RunLog, out_dir: Path) -> list[tuple[str, Path]]:
                     plot_trajectory(run, chain, out_dir / f"trajectory_{chain}.png"),
                 )
             )
-    if _chains(run):
+    if chains_of(run):
         out.append(("Effector error norm over time", plot_errors(run, out_dir / "error_norm.png")))
     if _has_data(run.com_xy) or _has_data(run.com_margin_m):
         out.append(("CoM projection, support polygon and margin", plot_balance(run, out_dir / "balance.png")))
@@ -466,145 +385,6 @@ def write_plots(run: RunLog, out_dir: Path) -> list[tuple[str, Path]]:
     if _has_data(run.tick_us):
         out.append(("Controller tick time", plot_tick_histogram(run, out_dir / "tick_time.png")))
     return out
-
-
-# ----------------------------------------------------------------------------------------------
-# Pages
-
-_CSS = """
-body { font-family: system-ui, -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 2em auto;
-       max-width: 1400px; padding: 0 1em; color: #222; line-height: 1.4; }
-h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { font-size: 1.25em; margin-top: 1.6em; }
-table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.92em; }
-th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }
-th { background: #f0f0f0; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
-figure { margin: 1.2em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
-figcaption { color: #555; font-size: 0.9em; } .muted { color: #777; }
-td.name, th { white-space: nowrap; } th { vertical-align: bottom; }
-.wide { overflow-x: auto; }
-"""
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    rows: list[tuple[str, Any]] = []
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            rows.extend(_flatten(v, key + "."))
-        else:
-            rows.append((key, v))
-    return rows
-
-
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    if isinstance(value, (list, tuple)):
-        return ", ".join(_fmt(v) for v in value)
-    return str(value)
-
-
-def _page(title: str, body: str) -> str:
-    return (
-        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-        f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
-        f"<h1>{html.escape(title)}</h1>\n{body}\n</body>\n</html>\n"
-    )
-
-
-def _figure(src: str, caption: str) -> str:
-    return (
-        f'<figure><img src="{html.escape(src, quote=True)}" alt="{html.escape(caption, quote=True)}">'
-        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
-    )
-
-
-UNIT_SUFFIXES: tuple[tuple[str, str, float], ...] = (
-    # key suffix, unit shown in the table, scale from the key's unit
-    ("_m", "mm", 1000.0),
-    ("_mps", "mm/s", 1000.0),
-    ("_s", "s", 1.0),
-    ("_deg", "deg", 1.0),
-    ("_rad", "rad", 1.0),
-    ("_us", "us", 1.0),
-    ("_hz", "Hz", 1.0),
-)
-
-
-def display_rows(rows: Sequence[tuple[str, Any]]) -> list[tuple[str, Any]]:
-    """Metrics rows as a person reads them: the unit out of the key into brackets, lengths in mm
-    (as in the plots), e.g. ``("min_com_margin_m", 0.0172)`` -> ``("min_com_margin [mm]", 17.2)``."""
-    shown: list[tuple[str, Any]] = []
-    for key, value in rows:
-        leaf = key.rsplit(".", 1)[-1]
-        for suffix, unit, scale in UNIT_SUFFIXES:
-            if leaf.endswith(suffix) and len(leaf) > len(suffix):
-                number = isinstance(value, (int, float)) and not isinstance(value, bool)
-                shown.append((f"{key[: -len(suffix)]} [{unit}]", float(value) * scale if number else value))
-                break
-        else:
-            shown.append((key, value))
-    return shown
-
-
-def _kv_table(rows: Sequence[tuple[str, Any]]) -> str:
-    cells = "".join(
-        f"<tr><th>{html.escape(k)}</th>"
-        f"<td{' class=num' if isinstance(v, (int, float)) and not isinstance(v, bool) else ''}>"
-        f"{html.escape(_cell(v) if isinstance(v, float) else _fmt(v))}</td></tr>\n"
-        for k, v in display_rows(rows)
-    )
-    return f"<table>\n{cells}</table>\n"
-
-
-def write_report(run: RunLog, out_dir: Path | str) -> Path:
-    """Write a run's report into ``out_dir`` (created): ``metrics.json``, PNG plots and
-    ``index.html`` showing them with the metrics table. Returns the ``index.html`` path.
-
-    ``metrics.json`` holds ``run.metrics`` if set, else :func:`compute_metrics` of the run.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = jsonable(run.metrics) if run.metrics else compute_metrics(run)
-    write_json(metrics, out / "metrics.json")
-    plots = write_plots(run, out)
-    title = str(run.meta.get("title") or run.meta.get("name") or "naoteleop run")
-    parts = [
-        '<p class="muted">Raw numbers (SI units): <a href="metrics.json">metrics.json</a>. '
-        "Below, distances in millimetres, angles in degrees, tick times in microseconds.</p>"
-    ]
-    chains = metrics.get("chains") or {}
-    if chains:
-        rows = "".join(
-            f"<tr><th>{html.escape(str(c))}</th>"
-            + "".join(
-                f"<td class=num>{html.escape(_cell(None if v.get(k) is None else 1000.0 * v[k]))}</td>"
-                for k in ("rms_error_m", "max_error_m")
-            )
-            + "</tr>\n"
-            for c, v in chains.items()
-        )
-        parts.append(
-            "<h2>Tracking error</h2>\n<table>\n<tr><th>chain</th><th>rms [mm]</th><th>max [mm]</th></tr>\n"
-            f"{rows}</table>"
-        )
-    # the pictures first (what a person looks at), then every number
-    parts.append("<h2>Plots</h2>")
-    if not plots:
-        parts.append('<p class="muted">No ticks recorded: nothing to plot.</p>')
-    parts += [_figure(png.name, caption) for caption, png in plots]
-    parts.append("<h2>Metrics</h2>\n" + _kv_table(_flatten(metrics)))
-    run_only = {k: v for k, v in jsonable(run.meta).items() if k not in metrics}
-    if run_only:
-        parts.append("<h2>Run</h2>\n" + _kv_table(_flatten(run_only)))
-    index = out / "index.html"
-    index.write_text(_page(title, "\n".join(parts)), "utf8")
-    return index
 
 
 def plot_experiment(series: Mapping[str, Any], path: Path, title: str = "") -> Path:
@@ -645,201 +425,3 @@ def plot_experiment(series: Mapping[str, Any], path: Path, title: str = "") -> P
     )
     fig.suptitle(f"Balance experiment{': ' + title if title else ''}")
     return _save(fig, path)
-
-
-def write_experiment_report(
-    name: str, metrics: Mapping[str, Any], series: Mapping[str, Any], out_dir: Path | str
-) -> Path:
-    """The page of a scripted balance experiment, like a run's: its table (:func:`format_table`),
-    the time plot (:func:`plot_experiment`) and every metric. Returns the ``index.html`` path."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    png = plot_experiment(series, out / "experiment.png", title=name)
-    header, rows = _summary_columns([(name, metrics)])
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    cells = "".join(f"<td>{html.escape(_cell(v))}</td>" for v in rows[0])
-    body = "\n".join(
-        [
-            '<p class="muted">Raw numbers (SI units): <a href="metrics.json">metrics.json</a>, '
-            "time series: timeseries.npz. Below, distances in millimetres, angles in degrees.</p>",
-            f'<div class="wide"><table>\n<tr>{head}</tr>\n<tr>{cells}</tr>\n</table></div>',
-            "<h2>Plots</h2>",
-            _figure(png.name, "Torso tilt, CoM margin and swing-sole height over time"),
-            "<h2>Metrics</h2>\n" + _kv_table(_flatten(jsonable(metrics))),
-        ]
-    )
-    index = out / "index.html"
-    index.write_text(_page(f"{name} (balance experiment)", body), "utf8")
-    return index
-
-
-# ----------------------------------------------------------------------------------------------
-# Several runs
-
-
-SUMMARY_BALANCE_COLUMNS: tuple[tuple[str, str, float], ...] = (
-    # metrics key, column title, scale to the title's unit
-    ("min_com_margin_m", "min CoM margin [mm]", 1000.0),
-    ("max_torso_tilt_deg", "max tilt [deg]", 1.0),
-    ("single_support_s", "one foot [s]", 1.0),
-)
-
-
-def _summary_columns(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> tuple[list[str], list[list[Any]]]:
-    chains: list[str] = []
-    for _, m in runs:
-        for c in m.get("chains") or {}:
-            if c not in chains:
-                chains.append(c)
-    chains.sort(key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else 99, c))
-    balance_columns = [  # shown when some run has them (the balance experiments have no chains)
-        (key, title, scale)
-        for key, title, scale in SUMMARY_BALANCE_COLUMNS
-        if any(m.get(key) is not None for _, m in runs)
-    ]
-    header = ["run", "solver", "gain [1/s]"]
-    for c in chains:
-        header += [f"{c} rms [mm]", f"{c} max [mm]"]
-    header += [title for _, title, _ in balance_columns]
-    header += ["fell", "violations", "tick median [us]", "tick p99 [us]"]
-    rows: list[list[Any]] = []
-    for name, m in runs:
-        row: list[Any] = [name, m.get("solver"), m.get("gain")]
-        for c in chains:
-            ce = (m.get("chains") or {}).get(c) or {}
-            for key in ("rms_error_m", "max_error_m"):
-                v = ce.get(key)
-                row.append(None if v is None else float(v) * 1000.0)
-        for key, _, scale in balance_columns:
-            v = m.get(key)
-            row.append(None if v is None else float(v) * scale)
-        row.append(m.get("fell"))
-        counts = [m.get(k) for k in ("limit_violations", "velocity_violations", "rate_violations")]
-        row.append(None if all(v is None for v in counts) else sum(int(v or 0) for v in counts))
-        tick = m.get("tick_us") or {}
-        row += [tick.get("median"), tick.get("p99")]
-        rows.append(row)
-    return header, rows
-
-
-def _cell(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return "-"
-        return f"{value:.1f}" if abs(value) >= 100 else f"{value:.2f}"
-    return str(value)
-
-
-def format_table(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
-    """A fixed-width text table of several runs' metrics (columns as in ``summary.md``):
-    run, solver, gain, rms/max error per chain [mm], fell, limit + velocity violations,
-    tick median/p99 [us]."""
-    header, rows = _summary_columns(runs)
-    cells = [header, *[[_cell(v) for v in row] for row in rows]]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    lines = []
-    for k, r in enumerate(cells):
-        lines.append(
-            "  ".join(
-                c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-        )
-        if k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def moving_chain(log: RunLog) -> str | None:
-    """The chain whose target travels farthest in a run (the one a motion is about), or None."""
-    best, best_length = None, 0.0
-    for chain in _chains(log):
-        points = np.asarray(log.targets[chain], dtype=np.float64).reshape(-1, 3)
-        points = points[np.isfinite(points).all(axis=1)]
-        length = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0
-        if length > best_length:
-            best, best_length = chain, length
-    return best
-
-
-def write_summary(
-    runs: Sequence[tuple[str, Mapping[str, Any]]],
-    out_dir: Path | str,
-    *,
-    logs: Sequence[tuple[str, RunLog]] | None = None,
-    links: Sequence[tuple[str, str]] = (),
-    title: str = "naoteleop runs",
-    figures: Sequence[tuple[str, str]] = (),
-) -> Path:
-    """Write ``summary.json``, ``summary.md`` and ``index.html`` for several runs.
-
-    ``links``: [(text, relative href)] listed on the page under the table (e.g. other summaries).
-
-    Args:
-        runs: [(run name, its metrics)]; each run's report is expected in ``out_dir/<name>/``
-            (``index.html`` links ``<name>/index.html``).
-        out_dir: folder to write into (created).
-        title: the page's heading (e.g. the motion the runs share).
-        figures: [(relative PNG path, caption)] shown on the page above the table.
-        logs: optional [(run name, RunLog)] of runs of the same motion: adds one comparison
-            figure per chain (:func:`plot_comparison`, ``compare_<chain>.png``) to the page.
-
-    Returns:
-        the ``index.html`` path.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json({"runs": [{"name": name, "metrics": m} for name, m in runs]}, out / "summary.json")
-    header, rows = _summary_columns(runs)
-    md = [
-        "| " + " | ".join(header) + " |",
-        "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|",
-    ]
-    md += ["| " + " | ".join(_cell(v).replace("|", "\\|") for v in row) + " |" for row in rows]
-    (out / "summary.md").write_text(f"# {title}\n\n" + "\n".join(md) + "\n", "utf8")
-
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body_rows = []
-    for (name, _), row in zip(runs, rows, strict=True):
-        link = f'<a href="{html.escape(name, quote=True)}/index.html">{html.escape(name)}</a>'
-        tds = [f'<td class="name">{link}</td>'] + [
-            f"<td{' class=num' if isinstance(v, (int, float)) and not isinstance(v, bool) else ''}>"
-            f"{html.escape(_cell(v))}</td>"
-            for v in row[1:]
-        ]
-        body_rows.append("<tr>" + "".join(tds) + "</tr>")
-    body = "".join(_figure(src, caption) for src, caption in figures)
-    body += (
-        '<p class="muted">One row per run; click a run for its plots. Errors in millimetres, tick '
-        'times in microseconds. Machine-readable: <a href="summary.json">summary.json</a>, '
-        '<a href="summary.md">summary.md</a>.</p>\n'
-        f'<div class="wide"><table>\n<tr>{head}</tr>\n' + "\n".join(body_rows) + "\n</table></div>"
-    )
-    if links:
-        items = "".join(
-            f'<li><a href="{html.escape(href, quote=True)}">{html.escape(text)}</a></li>'
-            for text, href in links
-        )
-        body += f"\n<h2>See also</h2>\n<ul>{items}</ul>"
-    chains: list[str] = []
-    for _, log in logs or ():
-        if len(log.times):
-            chains += [c for c in _chains(log) if c not in chains]
-    comparison = []
-    for chain in sorted(chains, key=lambda c: (CHAIN_ORDER.index(c) if c in CHAIN_ORDER else 99, c)):
-        png = plot_comparison(
-            [(n, lg) for n, lg in logs or () if len(lg.times)],
-            chain,
-            out / f"compare_{chain}.png",
-            title="" if title == "naoteleop runs" else title,
-        )
-        caption = f"{chain}: all runs against the reference"
-        comparison.append(_figure(png.name, caption))
-    if comparison:
-        body += "\n<h2>Comparison</h2>\n" + "\n".join(comparison)
-    index = out / "index.html"
-    index.write_text(_page(title, body), "utf8")
-    return index
