@@ -1,4 +1,5 @@
-"""The connection line every script shares: ``--url tcp://IP:PORT`` (a real NAO: tcp://<ip>:9559)."""
+"""What every script shares: the connection line ``--url tcp://IP:PORT`` (a real NAO:
+tcp://<ip>:9559), standing up, and the one JSON line of what was observed."""
 
 import argparse
 import json
@@ -18,6 +19,16 @@ def session_from_args() -> qi.Session:
         print("Can't connect to NAOqi at " + args.url)
         sys.exit(1)
     return session
+
+
+def stand_up(session: qi.Session) -> tuple[object, object]:
+    """ALMotion and ALRobotPosture, after waking the robot up and going to StandInit (how most of
+    the scripts start)."""
+    motion = session.service("ALMotion")
+    posture = session.service("ALRobotPosture")
+    motion.wakeUp()
+    posture.goToPosture("StandInit", 0.5)
+    return motion, posture
 
 
 def report(**observed: object) -> None:

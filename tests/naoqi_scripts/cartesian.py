@@ -3,7 +3,7 @@ setPositions (non-blocking), and read it back with getPosition / getTransform.""
 
 import time
 
-from _connect import report, session_from_args
+from _connect import report, session_from_args, stand_up
 
 FRAME_TORSO = 0
 FRAME_ROBOT = 2
@@ -11,10 +11,7 @@ AXIS_MASK_VEL = 7  # x, y, z
 
 
 def main(session):
-    motion = session.service("ALMotion")
-    posture = session.service("ALRobotPosture")
-    motion.wakeUp()
-    posture.goToPosture("StandInit", 0.5)
+    motion, _ = stand_up(session)
 
     start = motion.getPosition("RArm", FRAME_TORSO, False)
     # up 5 cm and forward 5 cm in 1 s, then back in 1 s more

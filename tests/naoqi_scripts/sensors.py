@@ -1,6 +1,6 @@
 """Sensors: the inertial unit, the foot pressure sensors and the joint keys of ALMemory."""
 
-from _connect import report, session_from_args
+from _connect import report, session_from_args, stand_up
 
 INERTIAL = "Device/SubDeviceList/InertialSensor/{}/Sensor/Value"
 NAMES = ["AngleX", "AngleY", "AngleZ", "GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ"]
@@ -13,10 +13,7 @@ FSR = [
 
 def main(session):
     memory = session.service("ALMemory")
-    motion = session.service("ALMotion")
-    posture = session.service("ALRobotPosture")
-    motion.wakeUp()
-    posture.goToPosture("StandInit", 0.5)
+    motion, _ = stand_up(session)
     inertial = dict(zip(NAMES, memory.getListData([INERTIAL.format(n) for n in NAMES]), strict=True))
     fsr = memory.getListData(FSR)
     total = [memory.getData(f"Device/SubDeviceList/{s}Foot/FSR/TotalWeight/Sensor/Value") for s in "LR"]

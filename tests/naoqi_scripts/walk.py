@@ -2,14 +2,11 @@
 
 import time
 
-from _connect import report, session_from_args
+from _connect import report, session_from_args, stand_up
 
 
 def main(session):
-    motion = session.service("ALMotion")
-    posture = session.service("ALRobotPosture")
-    motion.wakeUp()
-    posture.goToPosture("StandInit", 0.5)
+    motion, posture = stand_up(session)
     try:
         motion.moveInit()
     except RuntimeError as error:  # a robot that cannot walk says why

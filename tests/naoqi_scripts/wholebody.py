@@ -3,7 +3,7 @@ it down and come back onto both legs."""
 
 import time
 
-from _connect import report, session_from_args
+from _connect import report, session_from_args, stand_up
 
 LEFT_WEIGHT = "Device/SubDeviceList/LFoot/FSR/TotalWeight/Sensor/Value"
 RIGHT_WEIGHT = "Device/SubDeviceList/RFoot/FSR/TotalWeight/Sensor/Value"
@@ -11,11 +11,8 @@ ANGLE_Y = "Device/SubDeviceList/InertialSensor/AngleY/Sensor/Value"
 
 
 def main(session):
-    motion = session.service("ALMotion")
-    posture = session.service("ALRobotPosture")
     memory = session.service("ALMemory")
-    motion.wakeUp()
-    posture.goToPosture("StandInit", 0.5)
+    motion, posture = stand_up(session)
 
     motion.wbEnable(True)
     motion.wbFootState("Fixed", "Legs")

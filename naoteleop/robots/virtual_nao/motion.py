@@ -1,7 +1,8 @@
 """The virtual ALMotion: stiffness, joint control, Cartesian control, whole-body balancer, walking.
 
 NAOqi 2.8 method names and argument lists. Joint control and the Cartesian calls are described in
-the package docstring and :mod:`~naoteleop.robots.virtual_nao.cartesian`; the whole-body balancer
+the package docstring and :mod:`~naoteleop.robots.virtual_nao.cartesian` (the Cartesian calls'
+arguments and their IK: :mod:`~naoteleop.robots.virtual_nao.effectors`); the whole-body balancer
 in :mod:`~naoteleop.robots.virtual_nao.wholebody`; walking in
 :mod:`~naoteleop.robots.virtual_nao.locomotion`.
 """
@@ -14,8 +15,9 @@ from typing import Any
 import numpy as np
 
 from naoteleop import nao
+from naoteleop.nao import FloatArray
 from naoteleop.robots.naoqi import NAOQI_BODY_NAMES, NAOQI_CHAINS, joint_names
-from naoteleop.robots.virtual_nao import cartesian, locomotion, wholebody
+from naoteleop.robots.virtual_nao import cartesian, effectors, locomotion, wholebody
 from naoteleop.robots.virtual_nao.core import (
     BLOCKING_TIMEOUT_S,
     Core,
@@ -39,65 +41,6 @@ def _names(names: Any) -> list[str]:
         return joint_names(names)
     except Exception as exc:  # UnknownNameError: one line with the valid names
         raise NaoqiError(str(exc)) from None
-
-
-def _angles_now(core: Core, use_sensors: bool) -> dict[str, float]:
-    source = core.sensed if use_sensors else core.command
-    return dict(zip(NAOQI_BODY_NAMES, source.tolist(), strict=True))
-
-
-def _effector_list(names: Any) -> list[str]:
-    return [names] if isinstance(names, str) else [str(n) for n in names]
-
-
-def _nesting(value: Any) -> int:
-    """How deep lists nest in ``value`` along their first elements (a float: 0)."""
-    depth = 0
-    while isinstance(value, (list, tuple)) and value:
-        depth, value = depth + 1, value[0]
-    return depth
-
-
-def _per_effector(values: Any, count: int, depth: int) -> list[Any]:
-    """One entry per effector: ``values`` is one entry (lists nested ``depth`` deep; a scalar
-    entry is shared by every effector) or a list of ``count`` entries."""
-    if _nesting(values) == depth:
-        if depth == 0:
-            return [values] * count
-        if count == 1:
-            return [values]
-        raise NaoqiError(f"one value for {count} effectors: give one per effector")
-    items = list(values)
-    if len(items) != count:
-        raise NaoqiError(f"{len(items)} entries for {count} effectors")
-    return items
-
-
-def _paths(paths: Any, count: int) -> list[list[Any]]:
-    """One path (a list of poses) per effector, from NAOqi's accepted forms: a pose, a path, or a
-    list of paths (or of poses, one per effector)."""
-    depth = _nesting(paths)
-    if count == 1:
-        while depth > 2 and len(paths) == 1:
-            paths, depth = paths[0], depth - 1
-        if depth in (1, 2):
-            return [[paths] if depth == 1 else list(paths)]
-    elif depth in (2, 3) and len(paths) == count:
-        return [[p] if depth == 2 else list(p) for p in paths]
-    raise NaoqiError(f"paths: expected a path (a list of poses) for each of the {count} effectors")
-
-
-def _times(times: Any, count: int) -> list[list[float]]:
-    """One list of times per effector (a scalar or a list for one effector)."""
-    depth = _nesting(times)
-    if count == 1:
-        while depth > 1 and len(times) == 1:
-            times, depth = times[0], depth - 1
-        if depth in (0, 1):
-            return [[float(times)] if depth == 0 else [float(t) for t in times]]
-    elif depth in (1, 2) and len(times) == count:
-        return [[float(t)] if depth == 1 else [float(v) for v in t] for t in times]
-    raise NaoqiError(f"times: expected a list of times for each of the {count} effectors")
 
 
 @qi.multiThreaded()
@@ -259,13 +202,8 @@ class ALMotion:
         self.core.log(S, "getTransform", name, frame, useSensorValues)
         return [float(v) for v in self._pose(name, frame, useSensorValues).reshape(-1)]
 
-    def _pose(self, name: Any, frame: Any, use_sensors: Any) -> np.ndarray:
-        effector = cartesian.check_effector(name)
-        space = cartesian.check_frame(frame)
-        with self.core.lock:
-            angles = _angles_now(self.core, bool(use_sensors))
-            base = self.core.base_pose.copy()
-        return cartesian.pose_in_frame(effector, space, angles, base)
+    def _pose(self, name: Any, frame: Any, use_sensors: Any) -> FloatArray:
+        return effectors.pose(self.core, name, frame, use_sensors)
 
     @served(S)
     def setPositions(
@@ -286,22 +224,10 @@ class ALMotion:
             names, frame, transform, fractionMaxSpeed, axisMask, cartesian.transform_from_list
         )
 
-    def _set_cartesian(self, names: Any, frame: Any, values: Any, speed: Any, mask: Any, parse: Any) -> None:
-        effectors = [cartesian.check_effector(n, controlled=True) for n in _effector_list(names)]
-        space = cartesian.check_frame(frame)
-        f = fraction(speed)
-        targets = [parse(v) for v in _per_effector(values, len(effectors), 1)]
-        masks = [int(m) for m in _per_effector(mask, len(effectors), 0)]
-        with self.core.lock:
-            angles = _angles_now(self.core, False)
-            base = self.core.base_pose.copy()
-        solved = {
-            chain: cartesian.solve_position(chain, target, space, m, angles, base)
-            for chain, target, m in zip(effectors, targets, masks, strict=True)
-        }
-        with self.core.lock:
-            for chain, q in solved.items():
-                self.core.set_targets(nao.joint_names(chain), q.tolist(), f)
+    def _set_cartesian(
+        self, names: Any, frame: Any, values: Any, speed: Any, mask: Any, parse: effectors.Parse
+    ) -> None:
+        effectors.set_targets(self.core, names, frame, values, speed, mask, parse)
 
     @served(S)
     def positionInterpolations(
@@ -321,34 +247,10 @@ class ALMotion:
             effectorNames, frame, paths, axisMasks, relativeTimes, cartesian.transform_from_list
         )
 
-    def _interpolate(self, names: Any, frame: Any, paths: Any, masks: Any, times: Any, parse: Any) -> None:
-        effectors = [cartesian.check_effector(n, controlled=True) for n in _effector_list(names)]
-        space = cartesian.check_frame(frame)
-        count = len(effectors)
-        path_list = _paths(paths, count)
-        mask_list = [int(m) for m in _per_effector(masks, count, 0)]
-        time_list = _times(times, count)
-        with self.core.lock:
-            angles = _angles_now(self.core, False)
-            base = self.core.base_pose.copy()
-        schedule: Schedule = {}
-        for chain, poses, mask, key_times in zip(effectors, path_list, mask_list, time_list, strict=True):
-            if len(poses) != len(key_times):
-                raise NaoqiError(f"{chain}: {len(poses)} poses for {len(key_times)} times")
-            check_times(chain, key_times)
-            keys: list[list[float]] = []
-            start = dict(angles)
-            for pose in poses:
-                q = cartesian.solve_position(chain, parse(pose), space, mask, start, base)
-                start.update(zip(nao.joint_names(chain), q.tolist(), strict=True))
-                keys.append(q.tolist())
-            for j, joint in enumerate(nao.joint_names(chain)):
-                schedule[joint] = [(key_times[k], keys[k][j]) for k in range(len(keys))]
-        with self.core.lock:
-            for joint in schedule:
-                if self.core.stiffness[self.core.index[joint]] <= 0.0:
-                    raise NaoqiError(f"{joint} has stiffness 0: call wakeUp first")
-        self.core.run_schedule(schedule)
+    def _interpolate(
+        self, names: Any, frame: Any, paths: Any, masks: Any, times: Any, parse: effectors.Parse
+    ) -> None:
+        effectors.interpolate(self.core, names, frame, paths, masks, times, parse)
 
     # the deprecated single-effector forms (NAOqi 1.x scripts still use them)
 
@@ -392,7 +294,7 @@ class ALMotion:
         """Deprecated, blocking: one effector through 6D positions (relative to the current one
         unless ``isAbsolute``) at the given times."""
         self.core.log(S, "positionInterpolation", effectorName, space, path, axisMask, durations, isAbsolute)
-        poses = _paths(path, 1)[0]
+        poses = effectors.paths_per_effector(path, 1)[0]
         if not isAbsolute:
             now = cartesian.position6d(self._pose(effectorName, space, False))
             poses = [[a + float(b) for a, b in zip(now, p, strict=True)] for p in poses]
@@ -410,7 +312,12 @@ class ALMotion:
                 "relative transform paths are not available in the virtual NAO: use isAbsolute True"
             )
         self._interpolate(
-            effectorName, space, _paths(path, 1), axisMask, duration, cartesian.transform_from_list
+            effectorName,
+            space,
+            effectors.paths_per_effector(path, 1),
+            axisMask,
+            duration,
+            cartesian.transform_from_list,
         )
 
     # --- whole-body balancer -----------------------------------------------------------------

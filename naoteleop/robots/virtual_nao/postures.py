@@ -224,20 +224,19 @@ class ALRobotPosture:
     def goToPosture(self, postureName: Any, maxSpeedFraction: Any) -> bool:
         """Stiffens the body and interpolates to the posture (blocking); True only if it got there.
         An unknown name returns False, as NAOqi does."""
-        self.core.log("ALRobotPosture", "goToPosture", postureName, maxSpeedFraction)
-        speed = fraction(maxSpeedFraction)
-        if str(postureName) not in PREDEFINED:
-            return False
-        return go_to_posture(self.core, str(postureName), speed)
+        return self._go("goToPosture", postureName, maxSpeedFraction)
 
     @served("ALRobotPosture")
     def applyPosture(self, postureName: Any, maxSpeedFraction: Any) -> bool:
         """As goToPosture (NAOqi's applyPosture skips the path planning; here both interpolate)."""
-        self.core.log("ALRobotPosture", "applyPosture", postureName, maxSpeedFraction)
-        speed = fraction(maxSpeedFraction)
-        if str(postureName) not in PREDEFINED:
+        return self._go("applyPosture", postureName, maxSpeedFraction)
+
+    def _go(self, method: str, posture_name: Any, max_speed_fraction: Any) -> bool:
+        self.core.log("ALRobotPosture", method, posture_name, max_speed_fraction)
+        speed = fraction(max_speed_fraction)
+        if str(posture_name) not in PREDEFINED:
             return False
-        return go_to_posture(self.core, str(postureName), speed)
+        return go_to_posture(self.core, str(posture_name), speed)
 
     @served("ALRobotPosture")
     def getPosture(self) -> str:
