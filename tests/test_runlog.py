@@ -188,4 +188,7 @@ def test_memory_held_during_a_run_does_not_grow_with_its_ticks(tmp_path: Path) -
         tracemalloc.stop()
     assert log.summary is not None and log.summary["frames"] > 4 * n
     growth = held[4 * n] - held[n]
-    assert growth < 16_000, f"{growth} B more held after {4 * n} ticks than after {n} ({growth / (3 * n):.1f} B a tick)"
+    per_tick = growth / (3 * n)
+    assert growth < 16_000, (
+        f"{growth} B more held after {4 * n} ticks than after {n} ({per_tick:.1f} B a tick)"
+    )
