@@ -9,7 +9,8 @@
 * ``naoteleop view RUN_DIR_OR_BAG`` plays a finished run back with a time slider and play/pause.
 
 Modules: :mod:`~naoteleop.view.scene` (the geometry, numpy only), :mod:`~naoteleop.view.capture`
-(snapshots, ``view.npz``, reading runs and bags), :mod:`~naoteleop.view.server` (viser).
+(snapshots, ``view.npz``, reading runs and bags), :mod:`~naoteleop.view.drawing` (the scene's
+viser handles, the panel), :mod:`~naoteleop.view.server` (the live view's process, the player).
 This package imports viser only when a server starts: ``pip install naoteleop[view]``.
 """
 

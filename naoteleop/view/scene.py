@@ -1,6 +1,6 @@
 """What the view draws, as plain numpy: one :class:`Snapshot` of a tick in, one :class:`Scene` out.
 
-No viser here (the extra is imported only by :mod:`naoteleop.view.server`), so the geometry is
+No viser here (the extra is imported only by :mod:`naoteleop.view.drawing`), so the geometry is
 tested without a browser.
 
 World frame (x forward, y left, z up, the floor at z = 0):
