@@ -55,10 +55,10 @@ lint: install
 	$(VENV)/bin/ruff format --check naoteleop tests bench
 	$(VENV)/bin/mypy
 
-# The headless-browser tests run first, in a pytest process of their own. The live-view one
-# (marker live_browser) is left out: its DevTools connection timed out in every fresh-clone CI run.
+# The headless-browser tests run first, in a pytest process of their own (software WebGL wants
+# the cores to itself more than the rest of the suite does).
 test: lint
-	$(PY) -m pytest tests/test_view_browser.py -m "not live_browser"
+	$(PY) -m pytest tests/test_view_browser.py
 	$(PY) -m pytest tests --ignore=tests/test_view_browser.py
 
 bench: install

@@ -1,6 +1,6 @@
 """The view in a real browser: Debian's Chromium, headless, software WebGL, driven over DevTools.
 
-* ``naoteleop run --view`` on a synthetic motion (both-arms repeated for 140 s and recorded as a
+* ``naoteleop run --view`` on a synthetic motion (both-arms repeated for 420 s and recorded as a
   bag, so that a busy machine still sees it move; real time; stopped with Ctrl-C once the
   screenshots are taken): the page draws the NAO
   (pixels of its colour in the canvas), two screenshots 0.5 s apart differ, and every request the
@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PIL import Image
 
 from naoteleop.view.browser import Browser
@@ -110,13 +109,24 @@ def settled_canvas(browser: Browser, path: Path, tries: int = 12) -> np.ndarray:
     return previous
 
 
+def drawn_canvas(browser: Browser, path: Path, timeout_s: float = CALL_TIMEOUT_S) -> np.ndarray:
+    """The canvas once the NAO is drawn in full colour (viser fades a new scene in; on a loaded
+    machine a first screenshot can land in the middle of that fade)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pixels = canvas_pixels(browser.screenshot(path))
+        if nao_pixels(pixels) > 300 or time.monotonic() > deadline:
+            return pixels
+        browser.pump(0.3)
+
+
 def only_loopback(requests: list[str], url: str) -> list[str]:
     """The requests that went anywhere but the view's own server (data: and blob: are local)."""
     ws = url.replace("http://", "ws://")
     return [u for u in requests if not (u.startswith((url, ws, "data:", "blob:")))]
 
 
-def long_motion_bag(path: Path, repeats: int = 20) -> Path:
+def long_motion_bag(path: Path, repeats: int = 60) -> Path:
     """synthetic:both-arms played ``repeats`` times in a row (7 s each), as a bag."""
     from naoteleop import sources
     from naoteleop.record import BagRecorder
@@ -131,9 +141,8 @@ def long_motion_bag(path: Path, repeats: int = 20) -> Path:
     return path
 
 
-@pytest.mark.live_browser  # not in `make test`: see the marker's note in pyproject.toml
 def test_live_view_moves_and_stays_on_loopback(tmp_path: Path) -> None:
-    bag = long_motion_bag(tmp_path / "both-arms-x20")
+    bag = long_motion_bag(tmp_path / "both-arms-x60")
     with Browser(*SIZE, timeout_s=CALL_TIMEOUT_S) as browser:
         served = Served(
             ["run", "--source", str(bag), "--realtime", "--quiet",
@@ -144,12 +153,11 @@ def test_live_view_moves_and_stays_on_loopback(tmp_path: Path) -> None:
             browser.open(url + "/", settle_s=0.5)
             wait_text(browser, "run time")
             browser.dismiss_notifications()
-            browser.pump(0.3)
-            first = canvas_pixels(browser.screenshot(tmp_path / "live-1.png"))
+            first = drawn_canvas(browser, tmp_path / "live-1.png")
             browser.pump(0.5)
             second = canvas_pixels(browser.screenshot(tmp_path / "live-2.png"))
             assert served.proc.poll() is None, "the run ended before the second screenshot"
-            assert run_time_shown(browser) < 135.0  # still moving (the clip is 140 s)
+            assert run_time_shown(browser) < 415.0  # still moving (the clip is 420 s)
         finally:
             if served.proc.poll() is None:
                 served.proc.send_signal(signal.SIGINT)  # Ctrl-C: the run stops safely

@@ -77,7 +77,9 @@ class Browser:
         try:
             port = self._devtools_port()
             page = self._page_socket(port)
-            self._ws = connect(page, max_size=None, open_timeout=timeout_s)
+            # No keepalive pings: a renderer busy with software WebGL on a loaded machine can leave
+            # a ping unanswered for 20 s, and websockets would then close a working connection.
+            self._ws = connect(page, max_size=None, open_timeout=timeout_s, ping_interval=None)
             self.call("Network.enable")
             self.call("Page.enable")
             self.call("Runtime.enable")
