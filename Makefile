@@ -43,6 +43,7 @@ $(ROS_STAMP): pyproject.toml requirements.lock
 	test -x $(ROS_VENV)/bin/python || $(SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
 	grep -E '^($(shell echo $(ROS_PINS) | tr ' ' '|'))==' requirements.lock > $(ROS_VENV)/pins.txt
 	$(ROS_VENV)/bin/python -m pip install --quiet --pre -r $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --pre -c requirements.lock viser websockets  # the node's _view
 	$(ROS_VENV)/bin/python -m pip install --quiet --no-deps -e .
 	$(ROS_VENV)/bin/python -c "import rospy, tf2_ros, naoteleop.ros.nodes"
 	touch $(ROS_STAMP)

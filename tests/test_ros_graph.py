@@ -4,6 +4,7 @@ a bag ``naoteleop export-tf`` wrote; a recorder process writes what the graph pu
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import time
 from collections.abc import Iterator
@@ -183,3 +184,35 @@ def test_rosbag_play_drives_the_graph_and_rosnode_kill_rests_the_virtual_nao(
     assert max(abs(sent[n] - nao.STAND_INIT[n]) for n in nao.BODY_JOINTS if n in sent) < 2e-3
     assert after.index(last) < rests[-1]  # StandInit first, then rest
     assert not [c for c in after[rests[-1] + 1 :] if c.method == "setAngles"]
+
+
+def _view_url(log: str) -> str:
+    return next((w for w in log.split() if w.startswith("http://127.0.0.1:")), "")
+
+
+def test_controller_node_serves_the_live_view_of_what_it_drives(graph: RosGraph, tmp_path: Path) -> None:
+    """``_view:=127.0.0.1:0``: the node serves the 3-D view; a real headless Chromium sees the NAO
+    drawn, then moved by the graph's targets, and the page asks only the node's own server."""
+    from test_view_browser import SIZE, changed_pixels, drawn_canvas, only_loopback, wait_text
+
+    from naoteleop.view.browser import Browser
+
+    _start_graph(graph, "_backend:=kinematic", "_view:=127.0.0.1:0", record=("/joint_states",))
+    url = wait_until("the view's address in the node's log", lambda: _view_url(graph.log("nao_controller")))
+    moved = 0
+    with Browser(*SIZE, timeout_s=120.0) as browser:
+        browser.open(url + "/", settle_s=0.5)
+        wait_text(browser, "run time")
+        browser.dismiss_notifications()
+        still = drawn_canvas(browser, tmp_path / "ros-still.png")  # no target yet: the robot stands
+        publisher = graph.tool(
+            "publisher", "publish", "synthetic:right-arm-raise", "--stamps", "clip", "--lead-in", "0.5"
+        )
+        while publisher.poll() is None:  # the arm rises while the clip plays
+            shot = drawn_canvas(browser, tmp_path / "ros-moving.png")
+            moved = max(moved, changed_pixels(still, shot))
+        assert publisher.returncode == 0, graph.log("publisher")
+        assert only_loopback(browser.requests, url) == []
+    assert moved > 100, moved  # the arm the graph raised moved in the picture
+    graph.procs["nao_controller"].send_signal(signal.SIGINT)
+    assert graph.procs["nao_controller"].wait(timeout=60) == 0, graph.log("nao_controller")

@@ -194,6 +194,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "ready_time": 4.0,
     "stop_time": 6.0,
     "viz_rate": 30.0,
+    "view": "",
 }
 
 
@@ -223,6 +224,11 @@ def controller_parser() -> argparse.ArgumentParser:
     p.add_argument("--ready-time", dest="ready_time", type=float, default=None, help="[s] default 4")
     p.add_argument("--stop-time", dest="stop_time", type=float, default=None, help="[s] default 6")
     p.add_argument("--viz-rate", dest="viz_rate", type=float, default=None, help="tf and markers [Hz]")
+    p.add_argument(
+        "--view", default=None, metavar="[HOST:]PORT",
+        help="serve the live 3-D view at http://127.0.0.1:PORT (another host only when named; needs "
+        "naoteleop[view]); the targets and the robot (the node sees no skeleton)",
+    )  # fmt: skip
     return p
 
 
@@ -256,7 +262,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     from std_msgs.msg import String
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from naoteleop.controller import JOINT_NAMES, ControllerConfig, Solver
+    from naoteleop.controller import JOINT_NAMES, ControllerConfig, Solver, TickEvent
     from naoteleop.kinematics import quaternion_from_matrix
     from naoteleop.ros.live import LiveDriver, TargetGrouper, TickClock, robot_frames, target_frame
 
@@ -274,7 +280,10 @@ def _controller(argv: Sequence[str] | None) -> None:
         loss_timeout_s=float(opts["loss_timeout"]),
         velocity_fraction=fraction,
     )
+    live = _live_view(str(opts["view"]))  # first: a taken port fails before the robot wakes
     robot = _make_robot(opts)
+    if live is not None:
+        live.attach(robot, "nao_controller")
     driver = LiveDriver(robot, config, ready_s=float(opts["ready_time"]))
     clock = TickClock(config.dt)
     grouper = TargetGrouper()
@@ -395,7 +404,9 @@ def _controller(argv: Sequence[str] | None) -> None:
             if stopping():
                 break
             clock.ticked(now)
+            tick_start = time.perf_counter()
             step = driver.step(now, taken, on_command)
+            tick_us = (time.perf_counter() - tick_start) * 1e6
             counts[step.mode] = counts.get(step.mode, 0) + 1
             summary["fell"] = summary["fell"] or step.state.fell
             ax, ay = step.state.torso_angle_x, step.state.torso_angle_y
@@ -407,6 +418,11 @@ def _controller(argv: Sequence[str] | None) -> None:
             if now - last_viz >= viz_period:
                 last_viz = now
                 publish_robot(step, stamp)
+            if live is not None and driver.controller is not None:
+                measured = np.array([readings[n] for n in JOINT_NAMES])
+                live.on_tick(
+                    TickEvent(now, tick_us, driver.controller, step.info, step.state, measured, None, 0)
+                )
     finally:
         print("nao_controller: stopping: landing, easing to StandInit, resting", file=sys.stderr, flush=True)
         driver.stop(stop_ease_s=float(opts["stop_time"]))
@@ -417,6 +433,22 @@ def _controller(argv: Sequence[str] | None) -> None:
             file=sys.stderr,
             flush=True,
         )
+        if live is not None:
+            live.close()
+
+
+def _live_view(spec: str) -> Any:
+    """The :class:`naoteleop.view.server.LiveView` that ``_view:=[HOST:]PORT`` asks for, or None."""
+    if not spec:
+        return None
+    from naoteleop import view
+    from naoteleop.view.server import LiveView
+
+    host, port = view.parse_address(spec)
+    live = LiveView(host, port, label="nao_controller")
+    where = "" if view.is_loopback(host) else " (reachable from other machines)"
+    print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
+    return live
 
 
 def _marker(marker_type: Any, stamp: Any, frame_id: str, ident: int, kind: int, rgb: Sequence[float]) -> Any:
