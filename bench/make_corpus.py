@@ -421,34 +421,39 @@ def arm_swings(bvh: BvhData, t0: float, duration: float, freq_hz: float) -> BvhD
 
 # --- Rigs ------------------------------------------------------------------------------------
 
-MIXAMO = {
-    "Hips": "Hips", "LHipJoint": None, "RHipJoint": None,
-    "LeftUpLeg": "LeftUpLeg", "LeftLeg": "LeftLeg", "LeftFoot": "LeftFoot", "LeftToeBase": "LeftToeBase",
-    "LeftHip": "LeftUpLeg", "LeftKnee": "LeftLeg", "LeftAnkle": "LeftFoot", "LeftToe": "LeftToeBase",
-    "LowerBack": "Spine", "Spine": "Spine1", "Spine1": "Spine2", "lowerback": "Spine", "Chest": "Spine1",
-    "Chest2": "Spine2", "Neck": "Neck", "Neck1": "Neck1", "lowerneck": "Neck", "Head": "Head",
-    "LeftShoulder": "LeftShoulder", "LeftArm": "LeftArm", "LeftForeArm": "LeftForeArm",
-    "LeftHand": "LeftHand",
-    "LeftCollar": "LeftShoulder", "LeftElbow": "LeftForeArm", "LeftWrist": "LeftHand",
+RIG_NAMES: dict[str, tuple[str | None, str | None, str | None]] = {
+    # a CMU left-side joint name (both CMU spellings): (mixamo, 3ds Max Biped, "lr" rig); None: ExtraN
+    "Hips":          ("Hips", "Pelvis", "Pelvis"),
+    "LHipJoint":     (None, None, None),
+    "RHipJoint":     (None, None, None),
+    "LeftUpLeg":     ("LeftUpLeg", "L Thigh", "Hip_L"),
+    "LeftLeg":       ("LeftLeg", "L Calf", "Knee_L"),
+    "LeftFoot":      ("LeftFoot", "L Foot", "Ankle_L"),
+    "LeftToeBase":   ("LeftToeBase", "L Toe0", "Toe_L"),
+    "LeftHip":       ("LeftUpLeg", "L Thigh", "Hip_L"),
+    "LeftKnee":      ("LeftLeg", "L Calf", "Knee_L"),
+    "LeftAnkle":     ("LeftFoot", "L Foot", "Ankle_L"),
+    "LeftToe":       ("LeftToeBase", "L Toe0", "Toe_L"),
+    "LowerBack":     ("Spine", "Spine", "Waist"),
+    "Spine":         ("Spine1", "Spine1", "Spine"),
+    "Spine1":        ("Spine2", "Spine2", "Chest"),
+    "lowerback":     ("Spine", "Spine", "Waist"),
+    "Chest":         ("Spine1", "Spine1", "Spine"),
+    "Chest2":        ("Spine2", "Spine2", "Chest"),
+    "Neck":          ("Neck", "Neck", "Neck"),
+    "Neck1":         ("Neck1", None, None),
+    "lowerneck":     ("Neck", "Neck", "Neck"),
+    "Head":          ("Head", "Head", "Head"),
+    "LeftShoulder":  ("LeftShoulder", "L Clavicle", "Clavicle_L"),
+    "LeftArm":       ("LeftArm", "L UpperArm", "Shoulder_L"),
+    "LeftForeArm":   ("LeftForeArm", "L Forearm", "Elbow_L"),
+    "LeftHand":      ("LeftHand", "L Hand", "Wrist_L"),
+    "LeftCollar":    ("LeftShoulder", "L Clavicle", "Clavicle_L"),
+    "LeftElbow":     ("LeftForeArm", "L Forearm", "Elbow_L"),
+    "LeftWrist":     ("LeftHand", "L Hand", "Wrist_L"),
 }  # fmt: skip
-BIPED = {
-    "Hips": "Pelvis", "LeftUpLeg": "L Thigh", "LeftLeg": "L Calf", "LeftFoot": "L Foot",
-    "LeftToeBase": "L Toe0",
-    "LeftHip": "L Thigh", "LeftKnee": "L Calf", "LeftAnkle": "L Foot", "LeftToe": "L Toe0",
-    "LowerBack": "Spine", "Spine": "Spine1", "Spine1": "Spine2", "lowerback": "Spine", "Chest": "Spine1",
-    "Chest2": "Spine2", "Neck": "Neck", "lowerneck": "Neck", "Head": "Head",
-    "LeftShoulder": "L Clavicle", "LeftArm": "L UpperArm", "LeftForeArm": "L Forearm", "LeftHand": "L Hand",
-    "LeftCollar": "L Clavicle", "LeftElbow": "L Forearm", "LeftWrist": "L Hand",
-}  # fmt: skip
-LR = {
-    "Hips": "Pelvis", "LeftUpLeg": "Hip_L", "LeftLeg": "Knee_L", "LeftFoot": "Ankle_L",
-    "LeftToeBase": "Toe_L",
-    "LeftHip": "Hip_L", "LeftKnee": "Knee_L", "LeftAnkle": "Ankle_L", "LeftToe": "Toe_L",
-    "LowerBack": "Waist", "Spine": "Spine", "Spine1": "Chest", "lowerback": "Waist", "Chest": "Spine",
-    "Chest2": "Chest", "Neck": "Neck", "lowerneck": "Neck", "Head": "Head",
-    "LeftShoulder": "Clavicle_L", "LeftArm": "Shoulder_L", "LeftForeArm": "Elbow_L", "LeftHand": "Wrist_L",
-    "LeftCollar": "Clavicle_L", "LeftElbow": "Elbow_L", "LeftWrist": "Wrist_L",
-}  # fmt: skip
+"""One row per source joint name (right-side names are derived from the left ones)."""
+MIXAMO, BIPED, LR = ({k: names[i] for k, names in RIG_NAMES.items()} for i in range(3))
 
 
 def _rename(bvh: BvhData, table: dict[str, str | None], style: str) -> BvhData:

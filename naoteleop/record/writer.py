@@ -18,11 +18,11 @@ import time
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 
+from naoteleop.closing import Closeable
 from naoteleop.errors import InvalidInputError, NaoTeleopError, UnknownNameError
 from naoteleop.record.metadata import write_provisional_metadata
 from naoteleop.record.topics import (
@@ -75,7 +75,7 @@ def _flush_pending_chunk(writer: Any) -> None:
     storage.bio.flush()
 
 
-class BagRecorder:
+class BagRecorder(Closeable):  # closed after an error too: what was recorded stays a complete, indexed bag
     """Write a run as a ROS 2 MCAP bag folder ``path`` (created; must not exist).
 
     Use as a context manager, or call :meth:`close`. The bag folder holds ``<name>.mcap`` and
@@ -126,19 +126,6 @@ class BagRecorder:
         self._last_flush_wall = time.monotonic()
         self._last_flush_ns = self.start_ns
         self.flush()
-
-    # -- context manager -----------------------------------------------------------------------
-    def __enter__(self) -> BagRecorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        # Close even after an error: what was recorded so far stays a complete, indexed bag.
-        self.close()
 
     # -- message builders ----------------------------------------------------------------------
     def _stamp(self, t_ns: int) -> Any:

@@ -16,10 +16,10 @@ import abc
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import TracebackType
 from typing import Any, ClassVar
 
 from naoteleop import geometry
+from naoteleop.closing import Closeable
 from naoteleop.nao import FloatArray
 
 
@@ -65,7 +65,7 @@ class RobotState:
         return math.nan if tilt is None else math.degrees(math.hypot(*tilt))
 
 
-class Robot(abc.ABC):
+class Robot(Closeable, abc.ABC):
     """A NAO, simulated or real. Use as a context manager so that it is always closed."""
 
     name: str = "robot"
@@ -110,25 +110,14 @@ class Robot(abc.ABC):
     def advance(self, dt: float) -> None:
         """Let ``dt`` [s] of time pass: a simulation steps, a real robot's adapter may wait."""
 
-    def wake_up(self) -> None:  # noqa: B027 - optional hook, a no-op where there are no motors
+    def wake_up(self) -> None:
         """Turn motor stiffness on (a no-op for backends that have no stiffness)."""
 
-    def rest(self) -> None:  # noqa: B027 - optional hook
+    def rest(self) -> None:
         """Go to a safe posture and turn stiffness off (a no-op where that means nothing)."""
 
-    def close(self) -> None:  # noqa: B027 - optional hook
+    def close(self) -> None:
         """Release the connection or simulator; idempotent."""
-
-    def __enter__(self) -> Robot:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def __getattr__(name: str) -> Any:

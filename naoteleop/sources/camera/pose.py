@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from naoteleop.closing import Closeable
 from naoteleop.errors import DependencyMissingError, InvalidInputError
 from naoteleop.skeleton import FloatArray
 
@@ -76,7 +77,7 @@ def quiet_stderr() -> Iterator[None]:
         os.close(devnull)
 
 
-class PoseEstimator:
+class PoseEstimator(Closeable):
     """One MediaPipe Pose graph (not thread-safe: one thread calls :meth:`process`).
 
     Args:
@@ -133,9 +134,3 @@ class PoseEstimator:
 
     def close(self) -> None:
         self._pose.close()
-
-    def __enter__(self) -> PoseEstimator:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
