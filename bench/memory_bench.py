@@ -2,10 +2,12 @@
 
 Each session runs in its own process: :func:`naoteleop.controller.run` on the kinematic NAO
 (simulated time, faster than real time) driven by the synthetic ``left-leg-raise`` motion looped
-for 1, 10 and 60 simulated minutes (the balance shifts, lifts and lands a foot every 8 s), the
-run log streamed to a temporary folder, then the metrics and the report page with its plots,
-as ``naoteleop run`` does. The figure is the process's peak resident set size (``getrusage``
-``ru_maxrss``); the goal is the 60-minute session within 10 % of the 1-minute one.
+(the balance shifts, lifts and lands a foot every 8 s; frames made on demand, so the input takes
+8 bytes a frame), the run log streamed to a temporary folder, then the metrics and the report page
+with its plots, as ``naoteleop run`` does. The figures are the process's peak resident set size
+(``getrusage`` ``ru_maxrss``) before the run, after the run and after the report; the goal is the
+60-minute session within 10 % of the 1-minute one. ``--write`` leaves
+bench/results/memory.{json,md} and memory.png (peak RSS against session length).
 
     .venv/bin/python bench/memory_bench.py [--minutes 1 10 60] [--write]
 """
@@ -14,9 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import json
-import platform
 import resource
 import subprocess
 import sys
@@ -27,11 +27,15 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import figures
+
 from naoteleop.nao import FloatArray
 from naoteleop.skeleton import Motion, SkeletonFrame
 
-REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "bench" / "results"
+REPO = figures.ROOT
+RESULTS = figures.RESULTS
 GOAL_RATIO = 1.10
 
 
@@ -121,54 +125,87 @@ def measure(minutes: list[float]) -> dict[str, Any]:
         print(f"[memory_bench] {json.dumps(runs[-1])}", file=sys.stderr, flush=True)
     first, last = runs[0], runs[-1]
     return {
-        "machine": {
-            "python": platform.python_version(),
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-        },
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "runs": runs,
         "ratio_last_over_first": round(last["peak_rss_mb"] / first["peak_rss_mb"], 3),
+        "ratio_max_over_first": round(max(r["peak_rss_mb"] for r in runs) / first["peak_rss_mb"], 3),
+        "bytes_per_tick_last_over_first": round(
+            (last["peak_rss_mb"] - first["peak_rss_mb"]) * 1024**2 / max(last["ticks"] - first["ticks"], 1), 1
+        ),
         "goal": f"peak RSS of the {last['minutes']:g}-minute session within {GOAL_RATIO - 1:.0%} "
         f"of the {first['minutes']:g}-minute one",
     }
 
 
 def markdown(result: dict[str, Any]) -> str:
-    lines = [
-        "| simulated session [min] | ticks | rows kept in memory | stream on disk [MB] | peak RSS [MB] "
-        "| wall [s] |",
-        "|---:|---:|---:|---:|---:|---:|",
-    ]
-    for r in result["runs"]:
-        lines.append(
-            f"| {r['minutes']:g} | {r['ticks']} | {r['rows_in_memory']} | {r['stream_mb']} | "
-            f"{r['peak_rss_mb']} | {r['wall_s']} |"
-        )
-    lines.append("")
-    lines.append(
-        f"Peak RSS ratio, longest / shortest session: {result['ratio_last_over_first']} "
-        f"(goal <= {GOAL_RATIO}). Kinematic NAO, synthetic left-leg-raise looped, report included; "
-        f"{result['machine']['processor']}, Python {result['machine']['python']}, {result['date']}."
+    header = [
+        "simulated session [min]", "ticks", "rows kept in memory", "stream on disk [MB]",
+        "peak RSS before the run [MB]", "after the run [MB]", "after the report (peak) [MB]", "wall [s]",
+    ]  # fmt: skip
+    rows = [
+        [f"{r['minutes']:g}", r["ticks"], r["rows_in_memory"], r["stream_mb"], r["peak_rss_at_start_mb"],
+         r["peak_rss_after_run_mb"], r["peak_rss_mb"], r["wall_s"]]
+        for r in result["runs"]
+    ]  # fmt: skip
+    first, last = result["runs"][0], result["runs"][-1]
+    met = "met" if result["ratio_last_over_first"] <= GOAL_RATIO else "NOT met"
+    return (
+        figures.table(header, rows) + f"\n\nPeak RSS, {last['minutes']:g} min / {first['minutes']:g} min: "
+        f"{result['ratio_last_over_first']} (goal <= {GOAL_RATIO}: {met}; largest of all / "
+        f"{first['minutes']:g} min: {result['ratio_max_over_first']}), "
+        f"{result['bytes_per_tick_last_over_first']} bytes a tick. Kinematic NAO at 100 Hz, synthetic "
+        "left-leg-raise looped, run log streamed to disk, metrics and report page included."
     )
-    return "\n".join(lines) + "\n"
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    """Peak RSS before the run, after it and after the report against the session length."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = result["runs"]
+    minutes = [r["minutes"] for r in runs]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for key, label, style in (
+        ("peak_rss_mb", "peak (report included)", "o-"),
+        ("peak_rss_after_run_mb", "after the run", "s--"),
+        ("peak_rss_at_start_mb", "before the run (imports)", "^:"),
+    ):
+        ax.plot(minutes, [r[key] for r in runs], style, label=label)
+    first = runs[0]["peak_rss_mb"]
+    ax.axhspan(
+        first, first * GOAL_RATIO, color="tab:green", alpha=0.12, lw=0, label="goal: within 10 % of 1 min"
+    )
+    ax.set_xscale("log")
+    ax.set_xticks(minutes, [f"{m:g}" for m in minutes])
+    ax.set_xlabel("simulated session [min] (100 ticks a second)")
+    ax.set_ylabel("peak resident memory [MB]")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title("Memory against session length (bench/memory_bench.py)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--minutes", type=float, nargs="+", default=[1.0, 10.0, 60.0])
-    parser.add_argument("--write", action="store_true", help="write bench/results/memory.{json,md}")
+    parser.add_argument("--write", action="store_true", help="write bench/results/memory.{json,md,png}")
     parser.add_argument("--child", type=float, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child is not None:
         print(json.dumps(child(args.child)))
         return 0
+    started = figures.now()
     result = measure(args.minutes)
-    print(markdown(result))
+    md = markdown(result)
+    print(md)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "memory.json").write_text(json.dumps(result, indent=2) + "\n")
-        (RESULTS / "memory.md").write_text(markdown(result))
+        figures.write("memory", result, md, started=started)
+        plot(result, RESULTS / "memory.png")
     return 0
 
 
