@@ -1,10 +1,11 @@
 """Peak memory of a teleoperation session against its length (issue 14: bounded memory).
 
-Each session runs in its own process: :func:`naoteleop.controller.run` on the kinematic NAO
-(simulated time, faster than real time) driven by the synthetic ``left-leg-raise`` motion looped
-(the balance shifts, lifts and lands a foot every 8 s; frames made on demand, so the input takes
-8 bytes a frame), the run log streamed to a temporary folder, then the metrics and the report page
-with its plots, as ``naoteleop run`` does. The figures are the process's peak resident set size
+Each session runs in its own process, as ``naoteleop run --backend kinematic`` runs it
+(:func:`naoteleop.cli.runs.teleoperate`: the kinematic NAO in simulated time, faster than real
+time; the run log streamed to OUT/timeseries, the view's recording to view.npz, the metrics and
+the report page with its plots), driven by the synthetic ``left-leg-raise`` motion looped (the
+balance shifts, lifts and lands a foot every 8 s; frames made on demand, so the input takes 8
+bytes a frame). The figures are the process's peak resident set size
 (``getrusage`` ``ru_maxrss``) before the run, after the run and after the report; the goal is the
 60-minute session within 10 % of the 1-minute one. ``--write`` leaves
 bench/results/memory.{json,md} and memory.png (peak RSS against session length).
@@ -39,6 +40,20 @@ RESULTS = figures.RESULTS
 GOAL_RATIO = 1.10
 
 
+class _Cycled:
+    """Rows of a (n, ...) array repeated: ``cycled[i]`` is ``rows[i % n]`` (what the view's
+    snapshot reads of a motion's ``positions`` and ``valid``), no copy."""
+
+    def __init__(self, rows: np.ndarray, count: int) -> None:
+        self.rows, self.shape = rows, (count, *rows.shape[1:])
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return np.asarray(self.rows[int(i) % len(self.rows)])
+
+
 class LoopedMotion(Motion):
     """A motion played over and over for ``minutes``: a :class:`Motion` whose frames are made on
     demand from the base clip, so that the input takes no memory that grows with the session
@@ -51,9 +66,10 @@ class LoopedMotion(Motion):
             laps, index = np.divmod(np.arange(count), len(base))
             times = base.times[index] - base.times[0] + laps * period
         for name, value in (
-            ("joint_names", base.joint_names), ("positions", base.positions), ("times", times),
-            ("valid", base.valid), ("fps", base.fps), ("source", f"{base.source} looped {minutes:g} min"),
-            ("meta", dict(base.meta)), ("base", base), ("period", period), ("minutes", minutes),
+            ("joint_names", base.joint_names), ("positions", _Cycled(base.positions, len(times))),
+            ("times", times), ("valid", _Cycled(base.valid, len(times))), ("fps", base.fps),
+            ("source", f"{base.source} looped {minutes:g} min"), ("meta", dict(base.meta)),
+            ("base", base), ("period", period), ("minutes", minutes),
         ):  # fmt: skip
             object.__setattr__(self, name, value)
 
@@ -81,19 +97,40 @@ def _peak_rss_mb() -> float:
 
 
 def child(minutes: float) -> dict[str, Any]:
-    from naoteleop import controller, report, sources
-    from naoteleop.robots.kinematic import KinematicRobot
+    """One session in this process, as ``naoteleop run synthetic:left-leg-raise --backend
+    kinematic`` runs it (:func:`naoteleop.cli.runs.teleoperate`: the run with the view's
+    recording, the run log streamed to OUT/timeseries, the report page, view.npz)."""
+    from naoteleop import controller, sources
+    from naoteleop.cli.parser import build_parser
+    from naoteleop.cli.runs import teleoperate
 
     motion = LoopedMotion(sources.synthetic("left-leg-raise"), minutes)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        options = controller.RunOptions(log_dir=Path(tmp) / "timeseries", tail_s=0.0)
+        out = Path(tmp) / "run"
+        argv = [
+            "run",
+            "--source",
+            "synthetic:left-leg-raise",
+            "--backend",
+            "kinematic",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+        args = build_parser().parse_args(argv)
+        run_mb: list[float] = []
+        metrics = controller.run_metrics
+
+        def metrics_after_the_run(log: Any) -> dict[str, Any]:  # teleoperate calls it right after the run
+            run_mb.append(_peak_rss_mb())
+            return metrics(log)
+
+        controller.run_metrics = metrics_after_the_run
         start_mb = _peak_rss_mb()
-        log = controller.run(motion, KinematicRobot(), controller.ControllerConfig(), options)
-        run_mb = _peak_rss_mb()
-        log.metrics = controller.run_metrics(log)
-        report.write_report(log, Path(tmp) / "report")
-        stream_mb = sum(f.stat().st_size for f in (Path(tmp) / "timeseries").iterdir()) / 1e6
+        log = teleoperate(motion, args, out, "left-leg-raise")
+        stream_mb = sum(f.stat().st_size for f in (out / "timeseries").iterdir()) / 1e6
+        view_mb = (out / "view.npz").stat().st_size / 1e6
     wall = time.perf_counter() - t0
     return {
         "minutes": minutes,
@@ -101,8 +138,9 @@ def child(minutes: float) -> dict[str, Any]:
         "rows_in_memory": len(log.times),
         "stride": log.stride,
         "stream_mb": round(stream_mb, 1),
+        "view_npz_mb": round(view_mb, 1),
         "peak_rss_at_start_mb": start_mb,
-        "peak_rss_after_run_mb": run_mb,
+        "peak_rss_after_run_mb": run_mb[0],
         "peak_rss_mb": _peak_rss_mb(),
         "wall_s": round(wall, 1),
         "fell": log.metrics.get("fell"),
@@ -138,12 +176,12 @@ def measure(minutes: list[float]) -> dict[str, Any]:
 
 def markdown(result: dict[str, Any]) -> str:
     header = [
-        "simulated session [min]", "ticks", "rows kept in memory", "stream on disk [MB]",
+        "simulated session [min]", "ticks", "rows kept in memory", "stream on disk [MB]", "view.npz [MB]",
         "peak RSS before the run [MB]", "after the run [MB]", "after the report (peak) [MB]", "wall [s]",
     ]  # fmt: skip
     rows = [
-        [f"{r['minutes']:g}", r["ticks"], r["rows_in_memory"], r["stream_mb"], r["peak_rss_at_start_mb"],
-         r["peak_rss_after_run_mb"], r["peak_rss_mb"], r["wall_s"]]
+        [f"{r['minutes']:g}", r["ticks"], r["rows_in_memory"], r["stream_mb"], r["view_npz_mb"],
+         r["peak_rss_at_start_mb"], r["peak_rss_after_run_mb"], r["peak_rss_mb"], r["wall_s"]]
         for r in result["runs"]
     ]  # fmt: skip
     first, last = result["runs"][0], result["runs"][-1]
@@ -153,7 +191,8 @@ def markdown(result: dict[str, Any]) -> str:
         f"{result['ratio_last_over_first']} (goal <= {GOAL_RATIO}: {met}; largest of all / "
         f"{first['minutes']:g} min: {result['ratio_max_over_first']}), "
         f"{result['bytes_per_tick_last_over_first']} bytes a tick. Kinematic NAO at 100 Hz, synthetic "
-        "left-leg-raise looped, run log streamed to disk, metrics and report page included."
+        "left-leg-raise looped, run as `naoteleop run` does (run log streamed to OUT/timeseries, the "
+        "view's recording to view.npz, metrics and report page included)."
     )
 
 

@@ -230,3 +230,26 @@ def test_a_bag_plays_back_with_its_angles_targets_and_support(tmp_path: Path) ->
         assert s.margin_m == pytest.approx(
             balance.stability(dict(zip(scene.JOINT_NAMES, s.angles, strict=True)), s.support).margin_m
         )
+
+
+def test_a_long_recording_is_spilled_to_disk_and_saved_the_same(tmp_path: Path) -> None:
+    """The view recording in bounded memory (issue 14): packed every ``chunk`` snapshots into a
+    temporary folder, then streamed into view.npz; the file equals the one kept in memory."""
+    from naoteleop import controller, sources
+    from naoteleop.robots.kinematic import KinematicRobot
+
+    motion = sources.synthetic("left-arm-raise")
+    saved = {}
+    for chunk in (10**9, 7):
+        robot = KinematicRobot()
+        rec = capture.Recorder(robot, chunk=chunk)
+        controller.run(motion, robot, controller.ControllerConfig(), controller.RunOptions(on_tick=rec))
+        assert len(rec.snapshots) < min(chunk, 10**4)
+        saved[chunk] = np.load(rec.save(tmp_path / str(chunk), {"title": "x"}))
+    whole, spilled = saved[10**9], saved[7]
+    assert set(whole.files) == set(spilled.files) and len(whole["t"]) > 100
+    for name in whole.files:
+        if name != "tick_us":  # the compute time of a tick differs from run to run
+            np.testing.assert_array_equal(whole[name], spilled[name], err_msg=name)
+    back, meta = capture.load(tmp_path / "7")
+    assert meta == {"title": "x"} and len(back) == len(whole["t"])

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
+import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +26,7 @@ import numpy as np
 from naoteleop import nao
 from naoteleop.errors import FileFormatError
 from naoteleop.nao import FloatArray
+from naoteleop.runlog import ColumnFile
 from naoteleop.skeleton import OPENNI_JOINTS
 from naoteleop.view.scene import JOINT_NAMES, Snapshot
 
@@ -132,28 +135,78 @@ def take(event: Any, geoms: SimGeoms | None = None, *, with_geoms: bool = True) 
 
 class Recorder:
     """Keeps a snapshot every ``1 / rate_hz`` of run time (a simulator's geom poses included, as
-    float32); :meth:`save` writes them. Use as :attr:`RunOptions.on_tick`."""
+    float32); :meth:`save` writes them. Use as :attr:`RunOptions.on_tick`.
 
-    def __init__(self, robot: Any = None, rate_hz: float = RECORD_RATE_HZ) -> None:
+    Memory does not grow with the run: every ``chunk`` snapshots are packed (:func:`pack`) and
+    appended to one ``.npy`` per array in a temporary folder; :meth:`save` streams them into
+    ``view.npz``. ``snapshots`` holds the ones not yet packed.
+    """
+
+    def __init__(self, robot: Any = None, rate_hz: float = RECORD_RATE_HZ, *, chunk: int = 256) -> None:
         self.period = 1.0 / rate_hz
         self.geoms = sim_geoms(robot)
         self.snapshots: list[Snapshot] = []
+        self.chunk = chunk
         self._next_t = -math.inf
+        self._spill_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._files: dict[str, ColumnFile] = {}
 
     def __call__(self, event: Any) -> None:
         if event.t + 1e-9 < self._next_t:
             return
         self._next_t = event.t + self.period
         self.snapshots.append(take(event, self.geoms))
+        if len(self.snapshots) >= self.chunk:
+            self._spill()
+
+    def _spill(self) -> None:
+        """Append the snapshots held to the folder's columns and let them go."""
+        if not self.snapshots:
+            return
+        arrays = pack(self.snapshots, {}, None if self.geoms is None else self.geoms.shapes())
+        if self._spill_dir is None:
+            self._spill_dir = tempfile.TemporaryDirectory(prefix="naoteleop-view-")
+        for name, rows in arrays.items():
+            if name in _CONSTANT_ARRAYS:
+                continue
+            file = self._files.get(name)
+            if file is None:
+                path = Path(self._spill_dir.name) / f"{name}.npy"
+                file = self._files[name] = ColumnFile(path, rows.shape[1:], rows.dtype.str)
+            file.append(rows)
+        self.snapshots = []
 
     def save(self, out_dir: Path | str, meta: dict[str, Any] | None = None) -> Path:
         """Write ``out_dir/view.npz`` (compressed; float32 positions) and return its path."""
         path = Path(out_dir) / RECORD_FILE
         path.parent.mkdir(parents=True, exist_ok=True)
         shapes = None if self.geoms is None else self.geoms.shapes()
-        arrays: dict[str, Any] = pack(self.snapshots, meta or {}, shapes)
-        np.savez_compressed(path, **arrays)
+        if self._spill_dir is None:  # a short run: all in memory
+            arrays: dict[str, Any] = pack(self.snapshots, meta or {}, shapes)
+            np.savez_compressed(path, **arrays)
+            return path
+        self._spill()
+        for file in self._files.values():
+            file.close()
+        constants = {k: v for k, v in pack([], meta or {}, shapes).items() if k in _CONSTANT_ARRAYS}
+        if "geom_poses" not in self._files:
+            constants = {k: v for k, v in constants.items() if not k.startswith("geom_")}
+        # what np.savez_compressed writes, one array at a time: write_array copies a memory-mapped
+        # column into the zip member in buffered pieces, never the whole recording at once
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for name, file in self._files.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.load(file.path, mmap_mode="r"), allow_pickle=False)
+            for name, value in constants.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
+        self._spill_dir.cleanup()
+        self._spill_dir, self._files = None, {}
         return path
+
+
+_CONSTANT_ARRAYS = ("meta", "geom_types", "geom_sizes", "geom_rgba")
+"""The arrays of :func:`pack` that are not one row per snapshot."""
 
 
 def chained(*callbacks: Callable[[Any], None] | None) -> Callable[[Any], None] | None:
