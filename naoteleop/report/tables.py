@@ -4,7 +4,7 @@ cells), units out of the keys, nested metrics flattened."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -24,16 +24,34 @@ def flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     return rows
 
 
-def format_value(value: Any) -> str:
+def _general(number: float) -> str:
+    return f"{number:.6g}"
+
+
+def _fixed(number: float) -> str:
+    if not math.isfinite(number):
+        return "-"
+    return f"{number:.1f}" if abs(number) >= 100 else f"{number:.2f}"
+
+
+def format_value(value: Any, number: Callable[[float], str] = _general) -> str:
+    """A metric as text: ``-`` for None, yes/no, floats by ``number`` (6 significant digits),
+    lists joined by commas."""
     if value is None:
         return "-"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return f"{value:.6g}"
+        return number(value)
     if isinstance(value, (list, tuple)):
-        return ", ".join(format_value(v) for v in value)
+        return ", ".join(format_value(v, number) for v in value)
     return str(value)
+
+
+def format_cell(value: Any) -> str:
+    """A summary-table cell: as :func:`format_value`, floats to 0.01 (0.1 from 100 up), ``-`` when
+    not finite."""
+    return format_value(value, _fixed)
 
 
 UNIT_SUFFIXES: tuple[tuple[str, str, float], ...] = (
@@ -107,18 +125,6 @@ def summary_columns(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> tuple[list
         row += [tick.get("median"), tick.get("p99")]
         rows.append(row)
     return header, rows
-
-
-def format_cell(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return "-"
-        return f"{value:.1f}" if abs(value) >= 100 else f"{value:.2f}"
-    return str(value)
 
 
 def format_table(runs: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
