@@ -18,8 +18,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from naoteleop import geometry
+from naoteleop import geometry, nao
 from naoteleop.closing import Closeable
+from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
 
 
@@ -118,6 +119,34 @@ class Robot(Closeable, abc.ABC):
 
     def close(self) -> None:
         """Release the connection or simulator; idempotent."""
+
+
+def check_fraction(fraction_max_speed: float) -> float:
+    """``fraction_max_speed`` as a float, or :class:`InvalidInputError` unless it is in (0, 1]."""
+    value = float(fraction_max_speed)
+    if not 0.0 < value <= 1.0:
+        raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+    return value
+
+
+def indexed_targets(angles: Mapping[str, float], index: Mapping[str, int]) -> list[tuple[int, float]]:
+    """[(index, rad)] of a command {joint: rad} for a model whose joints are ``index``'s keys.
+
+    A NAO joint the model leaves out (the hands) is accepted and skipped. Raises
+    :class:`UnknownNameError` (naming the valid joints) for any other name and
+    :class:`InvalidInputError` for a value that is not finite; nothing is returned then, so a
+    backend applies all of a command or none of it."""
+    out: list[tuple[int, float]] = []
+    for name, raw in angles.items():
+        if name not in index:
+            if name in nao.JOINTS:  # hands: accepted, not modelled
+                continue
+            raise UnknownNameError("joint", name, tuple(index))
+        value = float(raw)
+        if not math.isfinite(value):
+            raise InvalidInputError(f"command for {name} is not finite: {value}")
+        out.append((index[name], value))
+    return out
 
 
 def __getattr__(name: str) -> Any:

@@ -11,8 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from naoteleop import nao
-from naoteleop.errors import InvalidInputError, UnknownNameError
-from naoteleop.robots.base import Robot, RobotState
+from naoteleop.robots.base import Robot, RobotState, check_fraction, indexed_targets
 
 
 class KinematicRobot(Robot):
@@ -41,17 +40,10 @@ class KinematicRobot(Robot):
         return RobotState(time_s=self._time_s, angles=angles, foot_force_n={"left": 26.0, "right": 26.0})
 
     def command(self, angles: Mapping[str, float], fraction_max_speed: float = 1.0) -> None:
-        if not 0.0 < fraction_max_speed <= 1.0:
-            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
-        for name, value in angles.items():
-            if name not in self._index:
-                if name in nao.JOINTS:  # hands: accepted, not modelled
-                    continue
-                raise UnknownNameError("joint", name, self._names)
-            if not np.isfinite(value):
-                raise InvalidInputError(f"command for {name} is not finite: {value}")
-            self._target[self._index[name]] = float(value)
-        self._fraction = fraction_max_speed
+        fraction = check_fraction(fraction_max_speed)
+        for i, value in indexed_targets(angles, self._index):
+            self._target[i] = value
+        self._fraction = fraction
 
     def advance(self, dt: float) -> None:
         max_step = self._speed * self._fraction * dt

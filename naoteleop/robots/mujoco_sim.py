@@ -29,7 +29,7 @@ import numpy as np
 from naoteleop import kinematics, nao
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.nao import FloatArray
-from naoteleop.robots.base import Robot, RobotState
+from naoteleop.robots.base import Robot, RobotState, check_fraction, indexed_targets
 from naoteleop.robots.mujoco_model import (
     ARM_ARMATURE,
     ARM_KP,
@@ -244,19 +244,12 @@ class MujocoRobot(Robot):
         )
 
     def command(self, angles: Mapping[str, float], fraction_max_speed: float = 1.0) -> None:
-        if not 0.0 < fraction_max_speed <= 1.0:
-            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        fraction = check_fraction(fraction_max_speed)
         target = self._target.copy()
-        for name, value in angles.items():
-            if name not in self._index:
-                if name in nao.JOINTS:  # hands: accepted, not modelled
-                    continue
-                raise UnknownNameError("joint", name, self.joint_names)
-            if not np.isfinite(value):
-                raise InvalidInputError(f"command for {name} is not finite: {value}")
-            target[self._index[name]] = float(value)
+        for i, value in indexed_targets(angles, self._index):
+            target[i] = value
         self._target = np.clip(target, self._lower, self._upper)
-        self._fraction = fraction_max_speed
+        self._fraction = fraction
 
     def advance(self, dt: float) -> None:
         if not np.isfinite(dt) or dt < 0:

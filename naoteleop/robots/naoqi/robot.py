@@ -51,7 +51,7 @@ from urllib.parse import urlsplit
 
 from naoteleop import nao
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
-from naoteleop.robots.base import Robot, RobotState
+from naoteleop.robots.base import Robot, RobotState, check_fraction
 from naoteleop.robots.naoqi.api import EFFECTORS, GRAVITY, NAOQI_BODY_NAMES
 from naoteleop.robots.naoqi.commands import CommandQueue
 from naoteleop.robots.naoqi.session import (
@@ -115,8 +115,7 @@ class NaoqiRobot(Robot):
         known_robots: str | Path | None = None,
         confirm: Callable[[str], bool] | None = None,
     ) -> None:
-        if not (0.0 < fraction_max_speed <= 1.0):
-            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        check_fraction(fraction_max_speed)
         self.url = normalize_url(url)
         self.fraction_max_speed = float(fraction_max_speed)
         self.start_posture = start_posture
@@ -319,8 +318,7 @@ class NaoqiRobot(Robot):
         :meth:`set_positions` target of a chain named here is dropped (the latest command wins).
         """
         self._check_link()
-        if not (0.0 < fraction_max_speed <= 1.0):
-            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        check_fraction(fraction_max_speed)
         checked: dict[str, float] = {}
         for raw_name, raw_value in angles.items():
             name = str(raw_name)
@@ -345,8 +343,7 @@ class NaoqiRobot(Robot):
         dropped. ``fractionMaxSpeed`` is capped as for :meth:`command`.
         """
         self._check_link()
-        if not (0.0 < fraction_max_speed <= 1.0):
-            raise InvalidInputError(f"fraction_max_speed must be in (0, 1], got {fraction_max_speed}")
+        check_fraction(fraction_max_speed)
         checked: dict[str, list[float]] = {}
         for effector, xyz in targets.items():
             if effector not in EFFECTORS:
