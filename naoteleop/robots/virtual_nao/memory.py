@@ -161,12 +161,14 @@ class ALMemory:
     @served(S)
     def insertData(self, key: Any, value: Any) -> None:
         self.core.log(S, "insertData", key, value)
-        with self.core.lock:
-            self.core.memory[str(key)] = value
+        self._store([(key, value)])
 
     @served(S)
     def insertListData(self, items: Any) -> None:
         self.core.log(S, "insertListData", items)
+        self._store(items)
+
+    def _store(self, items: Any) -> None:
         with self.core.lock:
             for key, value in items:
                 self.core.memory[str(key)] = value
@@ -175,8 +177,7 @@ class ALMemory:
     def raiseEvent(self, name: Any, value: Any) -> None:
         """Stores the value under the event's name (no subscriber is called)."""
         self.core.log(S, "raiseEvent", name, value)
-        with self.core.lock:
-            self.core.memory[str(name)] = value
+        self._store([(name, value)])
 
     @served(S)
     def declareEvent(self, name: Any) -> None:

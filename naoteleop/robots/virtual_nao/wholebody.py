@@ -119,11 +119,15 @@ class WholeBody:
             raise NaoqiError(f"wbGoToBalance: the balance did not bring the robot onto {leg}")
 
     def effector_control(self, effector: str, on: bool) -> None:
+        self._switch("wbEnableEffectorControl", self.effectors, effector, on)
+
+    def _switch(self, method: str, switched: set[str], effector: str, on: bool) -> None:
+        """Add ``effector`` to (``on``) or drop it from ``switched``."""
         if effector not in EFFECTORS:
             raise NaoqiError(f"effector {effector!r} is not one of {', '.join(EFFECTORS)}")
-        self._require("wbEnableEffectorControl")
+        self._require(method)
         with self.core.lock:
-            (self.effectors.add if on else self.effectors.discard)(effector)
+            (switched.add if on else switched.discard)(effector)
 
     def set_effector(self, effector: str, target: Any) -> None:
         if effector not in self.effectors:
@@ -147,8 +151,4 @@ class WholeBody:
             self.core.set_targets(joints, clipped, EFFECTOR_SPEED)
 
     def effector_optimization(self, effector: str, on: bool) -> None:
-        if effector not in EFFECTORS:
-            raise NaoqiError(f"effector {effector!r} is not one of {', '.join(EFFECTORS)}")
-        self._require("wbEnableEffectorOptimization")
-        with self.core.lock:
-            (self.optimized.add if on else self.optimized.discard)(effector)
+        self._switch("wbEnableEffectorOptimization", self.optimized, effector, on)
