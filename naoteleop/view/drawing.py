@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from naoteleop import kinematics, nao
 from naoteleop.errors import DependencyMissingError
@@ -23,6 +24,9 @@ from naoteleop.view.scene import (
     Scene,
     link_shapes,
 )
+
+if TYPE_CHECKING:
+    from viser import SceneNodeHandle, ViserServer
 
 PANEL_RATE_HZ = 10.0
 RAW_SHOWN_FROM_M = 0.005  # the unprojected target is drawn where it is this far from the goal
@@ -54,7 +58,9 @@ def _wxyz(R: FloatArray) -> FloatArray:
     return kinematics.quaternion_from_matrix(R)
 
 
-def _capsule_mesh(end: FloatArray, radius: float, segments: int = 12, rings: int = 4) -> tuple[Any, Any]:
+def _capsule_mesh(
+    end: FloatArray, radius: float, segments: int = 12, rings: int = 4
+) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
     """(V, 3) vertices and (F, 3) faces of a capsule from the origin to ``end`` [m]."""
     length = float(np.linalg.norm(end))
     axis = end / length
@@ -79,7 +85,7 @@ def _capsule_mesh(end: FloatArray, radius: float, segments: int = 12, rings: int
     return np.array(verts, dtype=np.float32), np.array(faces, dtype=np.uint32)
 
 
-def _segments_padded(points: FloatArray, count: int) -> Any:
+def _segments_padded(points: FloatArray, count: int) -> NDArray[np.float32]:
     """(count, 2, 3) ``points`` (k, 2, 3) padded with zero-length segments at the first point."""
     out = np.zeros((count, 2, 3), dtype=np.float32)
     k = min(len(points), count)
@@ -105,7 +111,7 @@ class SceneDrawer:
         geoms: the simulator's geoms to draw as well, or None.
     """
 
-    def __init__(self, server: Any, label: str, geoms: GeomShapes | None = None) -> None:
+    def __init__(self, server: ViserServer, label: str, geoms: GeomShapes | None = None) -> None:
         self.server = server
         self.label = label
         scene = server.scene
@@ -153,7 +159,7 @@ class SceneDrawer:
         self.com_ground = scene.add_icosphere("/com/ground", radius=0.012, color=COM_OK_RGB)
         self.com_line = scene.add_line_segments("/com/drop", np.zeros((1, 2, 3)), COM_OK_RGB, thickness=0.003)
         self.geoms = geoms
-        self.geom_handles: list[Any] = []
+        self.geom_handles: list[SceneNodeHandle] = []
         if geoms is not None:
             self._add_geoms(geoms)
         self.panel = server.gui.add_markdown(f"**{label}**")
@@ -182,6 +188,7 @@ class SceneDrawer:
 
     def _add_geoms(self, geoms: GeomShapes) -> None:
         scene = self.server.scene
+        h: SceneNodeHandle
         for k, (kind, size) in enumerate(zip(geoms.types.tolist(), geoms.sizes, strict=True)):
             name = f"/mujoco/{k}"
             if kind == 6:  # box
@@ -199,6 +206,7 @@ class SceneDrawer:
 
     def draw(self, s: Scene, *, force_panel: bool = False) -> None:
         """Move every handle to ``s`` (one atomic update for the browsers)."""
+        handle: SceneNodeHandle
         with self.server.atomic():
             for name, handle in self.links.items():
                 T = s.links[name]

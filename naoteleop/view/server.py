@@ -22,13 +22,19 @@ import queue
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from naoteleop.view.capture import GeomShapes, SimGeoms, sim_geoms, take
 from naoteleop.view.drawing import PANEL_RATE_HZ, SceneDrawer, panel_text, viser_module
 from naoteleop.view.scene import Snapshot, build_scene
+
+if TYPE_CHECKING:
+    from viser import ViserServer
+
+    from naoteleop.controller import TickEvent
+    from naoteleop.robots.base import Robot
 
 __all__ = [
     "LIVE_RATE_HZ",
@@ -48,7 +54,7 @@ VIEW_NICENESS = 10  # the view's process yields the CPU to the control loop
 MAILBOX_SIZE = 4  # snapshots waiting for the view's process; more are dropped, never waited for
 
 
-def start_server(host: str, port: int) -> Any:
+def start_server(host: str, port: int) -> ViserServer:
     """A viser server on ``host:port`` (raises :class:`BackendError` if the port is taken)."""
     from naoteleop.errors import BackendError
 
@@ -163,7 +169,7 @@ class LiveView:
     def url(self) -> str:
         return f"http://{self.host}:{self.port}"
 
-    def attach(self, robot: Any, label: str | None = None) -> None:
+    def attach(self, robot: Robot, label: str | None = None) -> None:
         """Show ``robot``'s run next (its simulator geoms too); call before the run starts."""
         self._geoms = sim_geoms(robot)
         if label is not None:
@@ -181,7 +187,7 @@ class LiveView:
             return False
         return True
 
-    def on_tick(self, event: Any) -> None:
+    def on_tick(self, event: TickEvent) -> None:
         """On the control thread: a snapshot at most every ``1 / rate_hz`` s of wall time, offered
         to the view's process without waiting."""
         now = time.perf_counter()
@@ -194,7 +200,7 @@ class LiveView:
         except queue.Full:
             self.snapshots_dropped += 1
 
-    def __call__(self, event: Any) -> None:
+    def __call__(self, event: TickEvent) -> None:
         self.on_tick(event)
 
     def close(self) -> None:
@@ -249,7 +255,8 @@ class Player:
         t0, t1 = float(self.times[0]), float(self.times[-1])
         step = float(np.median(np.diff(self.times))) if len(self.times) > 1 else 0.1
         start = min(max(start_s, t0), t1)
-        self.slider = gui.add_slider(
+        # Any: viser's types make GuiSliderHandle.value read-only (its props mixin), it is not
+        self.slider: Any = gui.add_slider(
             "time [s]", min=t0, max=max(t1, t0 + step), step=step, initial_value=start
         )
         self.playing = gui.add_checkbox("play", False)
