@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
@@ -191,12 +192,12 @@ class Recorder:
         constants = {k: v for k, v in pack([], meta or {}, shapes).items() if k in _CONSTANT_ARRAYS}
         if "geom_poses" not in self._files:
             constants = {k: v for k, v in constants.items() if not k.startswith("geom_")}
-        # what np.savez_compressed writes, one array at a time: write_array copies a memory-mapped
-        # column into the zip member in buffered pieces, never the whole recording at once
+        # what np.savez_compressed writes: each column's file is a .npy already, copied into its zip
+        # member 1 MiB at a time (never a whole column in memory)
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
             for name, file in self._files.items():
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.load(file.path, mmap_mode="r"), allow_pickle=False)
+                with file.path.open("rb") as column, zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    shutil.copyfileobj(column, member, 1 << 20)
             for name, value in constants.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
                     np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
