@@ -222,6 +222,7 @@ class Controller:
                     dt=config.dt, velocity_fraction=config.velocity_fraction, hand_gain=self.gain
                 ),
             )
+        self._wb_stepped = False  # the wb solver has stood on one foot
         self.balancer = (
             balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
             if config.balance and self.wholebody is None
@@ -419,12 +420,18 @@ class Controller:
             self.q, hand_targets, hand_velocities, requested, swing_offset,
             posture_weight=None if posture is None else 1.0, posture=posture,
         )  # fmt: skip
+        self._wb_stepped = self._wb_stepped or out.support != "double"
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
         info.com_margin_m = out.com_margin_m
         if info.targets:
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = out.sole_targets[side]
         self.q = self.safe_command(out.q)
+        if posture is not None:
+            # the QP's answer is this tick's eased command: the ease goes on from its speed (the
+            # QP never returns the posture exactly, and the ease would restart from rest every
+            # tick: the arms crept 0.1 rad in a 4 s ready phase)
+            self._ease_last = self.q.copy()
 
     def _balance(
         self,
@@ -533,6 +540,20 @@ class Controller:
             return self.q.copy()
         self.q = self.safe_command(self.eased_toward(self.safe))
         return self.q.copy()
+
+    @property
+    def stepped(self) -> bool:
+        """A foot has left the floor in this run (with the balance or the ``wb`` solver)."""
+        if self.wholebody is not None:
+            return self._wb_stepped
+        return self.balancer is not None and self.balancer.stepped
+
+    @property
+    def balance_phase(self) -> str | None:
+        """The balance's phase (``"stand"``, ``"shift"``, ...), or None without a balance."""
+        if self.wholebody is not None:
+            return str(self.wholebody.phase)
+        return None if self.balancer is None else str(self.balancer.phase)
 
     def at_safe_posture(self, tolerance_rad: float = 1e-3, legs: bool = True) -> bool:
         """The last command is within ``tolerance_rad`` of the safe posture (``legs=False``: the
@@ -1037,14 +1058,14 @@ def _stop_safely(
                 state, done = step(command, state)
                 if done:
                     return None
-        hold_legs = balancer is not None and balancer.stepped and robot.can_fall
+        hold_legs = controller.stepped and robot.can_fall
         for _ in range(budget):
-            if balancer is None or not hold_legs:
+            if not hold_legs:
                 if controller.at_safe_posture():
                     break
                 command = controller.ease_step()
-            else:  # the balance keeps the legs under the CoM while the rest eases to StandInit
-                if controller.at_safe_posture(legs=False) and balancer.phase == "stand":
+            else:  # the balance (or wb's QP) keeps the legs under the CoM; the rest eases
+                if controller.at_safe_posture(legs=False) and controller.balance_phase == "stand":
                     break
                 command, _ = controller.move_toward(controller.safe, state)
             state, done = step(command, state)

@@ -89,4 +89,24 @@ def test_a_fall_while_getting_ready_or_stopping_counts() -> None:
         assert tilt_deg > 40.0, f"{phase}: the shove did not tip the robot over (tilt {tilt_deg:.0f} deg)"
         assert metrics["fell"] is True, phase
         assert metrics["fall_phase"] == phase
-        assert cli._fall_status(metrics) == cli.FELL_STATUS
+        assert cli.runs.fall_status(metrics) == cli.FELL_STATUS
+
+
+def test_every_solver_gets_ready_at_the_first_frame() -> None:
+    """The ready phase takes the first frame's arm posture with every solver, so tracking starts
+    without a jump: at the first tick the hands (FK of the commanded angles) are within 15 mm of
+    their targets. (The smooth ease restarted from rest on every tick of the wb solver, whose QP
+    never returns the eased posture exactly: its arms crept 0.1 rad in the 4 s ready phase and the
+    first tick was 108 mm off.)"""
+    from naoteleop import kinematics
+    from naoteleop.robots import make_robot
+
+    motion = sources.synthetic("right-arm-raise")
+    for solver in ("dq", "matrix", "wb"):
+        log = controller.run(motion, make_robot("kinematic"), ControllerConfig(solver=solver))  # type: ignore[arg-type]
+        index = {n: i for i, n in enumerate(log.joint_names)}
+        for chain in ("LArm", "RArm"):
+            q = log.commanded[0, [index[n] for n in nao.joint_names(chain)]]
+            hand = kinematics.fk_matrix(chain, q)[:3, 3]
+            error_mm = 1000 * float(np.linalg.norm(hand - log.targets[chain][0]))
+            assert error_mm < 15.0, f"{solver} {chain}: {error_mm:.0f} mm at the first tick"
