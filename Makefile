@@ -43,6 +43,7 @@ $(ROS_STAMP): pyproject.toml requirements.lock
 	test -x $(ROS_VENV)/bin/python || $(SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
 	grep -E '^($(shell echo $(ROS_PINS) | tr ' ' '|'))==' requirements.lock > $(ROS_VENV)/pins.txt
 	$(ROS_VENV)/bin/python -m pip install --quiet --pre -r $(ROS_VENV)/pins.txt
+	$(ROS_VENV)/bin/python -m pip install --quiet --pre -c requirements.lock viser websockets  # the node's _view
 	$(ROS_VENV)/bin/python -m pip install --quiet --no-deps -e .
 	$(ROS_VENV)/bin/python -c "import rospy, tf2_ros, naoteleop.ros.nodes"
 	touch $(ROS_STAMP)
@@ -55,10 +56,10 @@ lint: install
 	$(VENV)/bin/ruff format --check naoteleop tests bench
 	$(VENV)/bin/mypy
 
-# The headless-browser tests run first, in a pytest process of their own. The live-view one
-# (marker live_browser) is left out: its DevTools connection timed out in every fresh-clone CI run.
+# The headless-browser tests run first, in a pytest process of their own (software WebGL wants
+# the cores to itself more than the rest of the suite does).
 test: lint
-	$(PY) -m pytest tests/test_view_browser.py -m "not live_browser"
+	$(PY) -m pytest tests/test_view_browser.py
 	$(PY) -m pytest tests --ignore=tests/test_view_browser.py
 
 bench: install
