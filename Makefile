@@ -39,7 +39,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
-$(ROS_STAMP): pyproject.toml requirements.lock
+$(ROS_STAMP): pyproject.toml requirements.lock Makefile  # Makefile: the ROS venv's own pip lines
 	test -x $(ROS_VENV)/bin/python || $(SYSTEM_PYTHON) -m venv --system-site-packages $(ROS_VENV)
 	grep -E '^($(shell echo $(ROS_PINS) | tr ' ' '|'))==' requirements.lock > $(ROS_VENV)/pins.txt
 	$(ROS_VENV)/bin/python -m pip install --quiet --pre -r $(ROS_VENV)/pins.txt
