@@ -242,6 +242,7 @@ class Controller:
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
         self.reach = ArmReach(q=self.reach_q)  # not yet used by reachable(): see reach.py
         self.reach_limited = False
+        self.arm_scale = 1.0  # the capture-point safety's factor on this tick's arm steps
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
         self.raw_points: dict[str, FloatArray] = {}
@@ -465,6 +466,11 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
+        self.arm_scale = arm_speed_scale(out.capture_margin_m)
+        if self.arm_scale < 1.0:  # the capture point nears the polygon's edge: slow the arms
+            for chain in ARM_CHAINS:
+                idx = self.slices[chain]
+                desired[idx] = self.q[idx] + self.arm_scale * (desired[idx] - self.q[idx])
 
     def _anticipated(self, info: TickInfo) -> str | None:
         """While tracking in double support, the one-leg support the person's support detector is
@@ -940,6 +946,21 @@ class FallWatch:
         return {"fell": self.fell, **self._first}
 
 
+ARM_SLOW_MARGIN_M = (0.01, 0.03)
+"""The capture-point safety slows the arms (``"capture"`` balance): full speed while the capture
+point is more than 30 mm inside the support polygon, linearly slower to 20 % at 10 mm (arms
+swung at human speed rocked the MuJoCo NAO over its toes while the static CoM margin was still
+positive)."""
+
+
+def arm_speed_scale(capture_margin_m: float) -> float:
+    """The factor (0.2 .. 1) on the arms' step for a capture-point margin [m] (NaN: 1)."""
+    if not math.isfinite(capture_margin_m):
+        return 1.0
+    low, high = ARM_SLOW_MARGIN_M
+    return min(max(0.2 + 0.8 * (capture_margin_m - low) / (high - low), 0.2), 1.0)
+
+
 def _watch_lifts(
     lifts: LiftMeter,
     t: float,
@@ -967,7 +988,7 @@ def _watch_lifts(
     if frame is not None and info.mode == "track":
         lifts.add(t, frame.support, lifts.person_dz, lambda side: balance.sole_clearances(readings, side))
     balancer = controller.balancer
-    return balancer is not None and balancer.limiting
+    return controller.arm_scale < 1.0 or (balancer is not None and balancer.limiting)
 
 
 def _lift_metrics(lifts: LiftMeter, controller: Controller, limited_s: float) -> dict[str, Any]:

@@ -116,3 +116,14 @@ def test_the_planned_shift_keeps_its_accelerations_and_arrives_at_rest() -> None
     assert speed[-50:].max() < 1e-9  # at rest after the plan
     reported = np.array([math.hypot(*plan.at(float(k))[2:]) for k in t[:-1]])
     assert np.allclose(reported, speed, atol=2e-3)  # at() reports the velocity it moves at
+
+
+def test_cmu_01_01_jumps_end_standing() -> None:
+    """CMU 01_01 (jumps forward, then a turn; 23 s) with the dq solver: the seed's static balance
+    lets the MuJoCo NAO fall (at 14.3 s on this machine); with the capture balance (the arms slowed as the
+    capture point nears the edge, the soles giving way with the rocking) it ends standing: no
+    fall in the run, and MuJoCo's torso still 0.28 m up after the stop."""
+    motion = load(str(ROOT / "data" / "corpus" / "cmu_01_01.bvh"))
+    metrics, _, torso_z = _mujoco_run(motion, solver="dq")
+    assert metrics["fell"] is False, metrics.get("fall_reason")
+    assert torso_z > 0.28

@@ -177,6 +177,12 @@ class Balancer:
             and only once the capture point is within ``settle_m`` of the CoM [s].
         settle_tilt_rad: ``"capture"``: a shift starts only with the torso's tilt within this
             of the reset's and both soles within ``landed_m`` of the floor [rad].
+        tilt_p_gain: ``"capture"``: a proportional part of the tilt correction: this times the
+            measured tilt's deviation from the reset's turns the goal torso orientation (and so
+            the soles' goal) for this tick only. Negative: the soles give way with the robot's
+            rocking instead of being driven flat against it (-0.5 kept the MuJoCo NAO standing
+            through CMU 01_01's jumps and a punching clip; +0.5 made every fall earlier; -2
+            oscillates) [1].
         press_m: ``"capture"``: a landing foot back in place but not on the floor (the robot
             tipped over the support sole's outer edge) goes on down, up to this far below its
             nominal place, at ``emergency_speed_mps`` [m].
@@ -233,6 +239,7 @@ class Balancer:
         emergency_speed_mps: float = 0.3,
         settle_tilt_rad: float = 0.02,
         press_m: float = 0.03,
+        tilt_p_gain: float = -0.5,
     ) -> None:
         self.solver: ik.Method = ik.check_solver(solver)
         if method not in METHODS:
@@ -262,6 +269,7 @@ class Balancer:
         self.emergency_speed_mps = float(emergency_speed_mps)
         self.settle_tilt_rad = float(settle_tilt_rad)
         self.press_m = float(press_m)
+        self.tilt_p_gain = float(tilt_p_gain)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -322,6 +330,7 @@ class Balancer:
         self.swing_offset = np.zeros(3)
         self.tilt_correction = np.zeros(2)  # (x, y) [rad]
         self.tilt_filtered = None
+        self._tilt_p = (0.0, 0.0)  # the proportional part of the tilt correction (x, y) [rad]
         self.time = 0.0  # [s] since the reset
         self.plan: ShiftPlan | None = None
         self._plan_side: Side = "left"  # the sole the plan's points are relative to
@@ -477,6 +486,8 @@ class Balancer:
             tx = min(max(tx + k * (self.tilt0[0] - tilt[0]), -bound), bound)
             ty = min(max(ty + k * (self.tilt0[1] - tilt[1]), -bound), bound)
             self.tilt_correction = np.array([tx, ty])
+            kp = self.tilt_p_gain if capture else 0.0
+            self._tilt_p = (kp * (self.tilt0[0] - tilt[0]), kp * (self.tilt0[1] - tilt[1]))
 
         R_goal = self._ground_torso_goal_rows()
         targets = self._sole_targets_floats(R_goal)
@@ -694,7 +705,10 @@ class Balancer:
     def _ground_torso_goal_rows(self) -> tuple[tuple[float, float, float], ...]:
         """Rows of the torso orientation aimed at, ``rotation_from_tilt(correction) R_ground_torso0``:
         the reset one turned by the tilt correction."""
-        A = tilt_rows(*self.tilt_correction.tolist())
+        tx, ty = self.tilt_correction.tolist()
+        bound = self.max_tilt_correction_rad
+        px, py = self._tilt_p
+        A = tilt_rows(min(max(tx + px, -bound), bound), min(max(ty + py, -bound), bound))
         B = self._R0_rows
         return tuple(
             (
