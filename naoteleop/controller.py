@@ -466,7 +466,7 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
-        self.arm_scale = arm_speed_scale(out.capture_margin_m)
+        self.arm_scale = arm_speed_scale(out.capture_margin_m, self.balancer.tilt_deviation())
         if self.arm_scale < 1.0:  # the capture point nears the polygon's edge: slow the arms
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
@@ -953,12 +953,22 @@ swung at human speed rocked the MuJoCo NAO over its toes while the static CoM ma
 positive)."""
 
 
-def arm_speed_scale(capture_margin_m: float) -> float:
-    """The factor (0.2 .. 1) on the arms' step for a capture-point margin [m] (NaN: 1)."""
-    if not math.isfinite(capture_margin_m):
-        return 1.0
-    low, high = ARM_SLOW_MARGIN_M
-    return min(max(0.2 + 0.8 * (capture_margin_m - low) / (high - low), 0.2), 1.0)
+ARM_SLOW_TILT_RAD = (0.035, 0.14)
+"""... and full speed while the torso's tilt is within 2 degrees of the balance's reset one,
+linearly slower to 20 % at 8 degrees (the robot rocking over its toes or heels)."""
+
+
+def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:
+    """The factor (0.2 .. 1) on the arms' step for a capture-point margin [m] and a torso tilt
+    deviation [rad] (NaN: no limit from it)."""
+    scale = 1.0
+    if math.isfinite(capture_margin_m):
+        low, high = ARM_SLOW_MARGIN_M
+        scale = min(scale, 0.2 + 0.8 * (capture_margin_m - low) / (high - low))
+    if math.isfinite(tilt_deviation_rad):
+        small, large = ARM_SLOW_TILT_RAD
+        scale = min(scale, 1.0 - 0.8 * (tilt_deviation_rad - small) / (large - small))
+    return min(max(scale, 0.2), 1.0)
 
 
 def _watch_lifts(

@@ -353,6 +353,14 @@ class Balancer:
         standing still), holds a lift back or a refused foot down, or slows the swing foot."""
         return self.delayed or self.slowed or self._refused is not None
 
+    def tilt_deviation(self) -> float:
+        """``"capture"``: how far the filtered torso tilt is from the reset's [rad] (the larger
+        axis); NaN for ``"static"`` or where the tilt is not measured."""
+        tilt = self.tilt_filtered
+        if self.method != "capture" or tilt is None:
+            return math.nan
+        return max(abs(a - b) for a, b in zip(tilt.tolist(), self.tilt0, strict=True))
+
     @property
     def support(self) -> Support:
         """The feet that carry the robot now."""
