@@ -13,6 +13,7 @@ import pytest
 
 from naoteleop import controller, kinematics, nao, sources
 from naoteleop import wholebody as wbm
+from naoteleop.errors import InvalidInputError, UnknownNameError
 from naoteleop.robots.kinematic import KinematicRobot
 
 Q0 = np.array([nao.STAND_INIT[n] for n in wbm.JOINT_NAMES])
@@ -103,7 +104,7 @@ def world_sole_offset(q: np.ndarray) -> np.ndarray:
     T_l = kinematics.fk_matrix("LLeg", chain_q(q, "LLeg"))
     T_r = kinematics.fk_matrix("RLeg", chain_q(q, "RLeg"))
     T = np.linalg.inv(T_l) @ T_r
-    return np.concatenate([T[:3, 3], wbm._rotation_error(T[:3, :3], np.eye(3))])
+    return np.concatenate([T[:3, 3], wbm.rotation_error(T[:3, :3], np.eye(3))])
 
 
 def test_double_support_keeps_both_soles_and_the_com_inside() -> None:
@@ -214,13 +215,13 @@ def test_numpy_and_mujoco_kinematics_give_the_same_steps() -> None:
 
 def test_bad_input_names_the_problem() -> None:
     solver = wbm.WholeBody(Q0)
-    with pytest.raises(wbm.UnknownNameError, match="support"):
+    with pytest.raises(UnknownNameError, match="support"):
         solver.step(Q0, None, requested_support="both")
     bad = Q0.copy()
     bad[3] = np.nan
-    with pytest.raises(wbm.InvalidInputError, match="finite"):
+    with pytest.raises(InvalidInputError, match="finite"):
         solver.step(bad)
-    with pytest.raises(wbm.InvalidInputError, match="swing_offset"):
+    with pytest.raises(InvalidInputError, match="swing_offset"):
         solver.step(Q0, None, requested_support="left", swing_offset=[0.0, np.inf, 0.0])
 
 
