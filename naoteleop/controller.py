@@ -953,11 +953,11 @@ swung at human speed rocked the MuJoCo NAO over its toes while the static CoM ma
 positive)."""
 
 
-ARM_SLOW_TILT_RAD = (0.01, 0.05)
-"""... and full speed while the torso's tilt is within 0.6 degrees of the balance's reset one,
+ARM_SLOW_TILT_RAD = (0.02, 0.05)
+"""... and full speed while the torso's tilt is within 1.1 degrees of the balance's reset one,
 linearly slower to 20 % at 2.9 degrees (the robot rocking over its toes or heels: CMU 01_01's
-jumps at 2x speed rocked the MuJoCo NAO over with the arms at full speed; from 2 to 8 degrees
-it still fell, 2 s later)."""
+jumps at 2x speed rocked the MuJoCo NAO over with the arms at full speed; slowing from 2 to 8
+degrees it still fell, 2 s later; from 0.6 degrees the demo's slow arm raise missed its 1 cm)."""
 
 
 def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:
