@@ -231,8 +231,14 @@ class Controller:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
-        self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
-        self.reach = ArmReach(q=self.reach_q)  # not yet used by reachable(): see reach.py
+        self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}  # the closest points'
+        # postures [rad] (ArmReach's; :meth:`reachable`) and their joint velocity [rad/s]
+        self.reach = ArmReach(
+            q={c: q.copy() for c, q in self.reach_q.items()},
+            posture_cost_m_rad=REACH_BASIN_COST_M / 1.5,
+            max_posture_cost_m=REACH_BASIN_COST_M,
+        )
+        self.reach_velocity = {c: np.zeros(len(q)) for c, q in self.reach_q.items()}
         self.reach_limited = False
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
@@ -268,21 +274,22 @@ class Controller:
 
         The seed's rescaling keeps a target within the arm's length but not within its joint
         limits: a person raises an arm sideways to 90 degrees, NAO's ShoulderRoll stops at 76.
-        The closest reachable point comes from a warm-started :func:`naoteleop.ik.solve` (the dq
-        solver, whatever the control solver, so that both are measured against one reference).
+        The closest reachable point and its posture come from :class:`naoteleop.reach.ArmReach`
+        (warm-started from the arm's last command, with a workspace table against local minima,
+        branch flips rate-limited), whatever the control solver, so that all are measured against
+        one reference; :attr:`reach_q` keeps the postures (the tick pulls the arm toward them
+        where the target is out of reach, see :meth:`arm_step`).
         """
-        points = dict(frame.points)
+        # warm-started from the last solution, staying near the arm's own posture
+        arm = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}
+        points, self.reach_limited = self.reach.update(frame.time, dict(frame.points), prefer=arm)
         for chain in ARM_CHAINS:
-            result = ik.solve(
-                chain, frame.points[chain], q0=self.reach_q[chain], method="dq",
-                tolerance_m=1e-4, max_iterations=15, restarts=0,
-            )  # fmt: skip
-            self.reach_q[chain] = result.q
-            points[chain] = result.position
+            self.reach_q[chain] = self.reach.q[chain].copy()
         self.raw_points = dict(frame.points)
         return TargetFrame(
-            frame.time, points, frame.support, frame.valid, frame.flags, frame.foot_offset, frame.chain_valid
-        )
+            frame.time, {**frame.points, **points}, frame.support, frame.valid, frame.flags,
+            frame.foot_offset, frame.chain_valid,
+        )  # fmt: skip
 
     def observe(self, t: float, frame: TargetFrame) -> None:
         """Take a new retargeted frame at controller time ``t`` [s].
@@ -309,6 +316,7 @@ class Controller:
             )
         elif previous is None and len(fresh) < len(nao.CHAINS) and not any(c in fresh for c in ARM_CHAINS):
             return  # nothing to move yet: wait for the arms
+        previous_postures = {c: q.copy() for c, q in self.reach_q.items()}
         if self.wholebody is None:
             frame = self.reachable(frame)
         else:  # the QP finds the closest feasible motion itself
@@ -318,10 +326,16 @@ class Controller:
             self.frame_period = dt_frame
             for c in nao.CHAINS:
                 moved = (frame.points[c] - previous.points[c]) / dt_frame
-                jumped = self.reach_limited and c in ARM_CHAINS  # no velocity from a branch flip
+                jumped = self.reach.limited.get(c, False)  # no velocity from a branch flip
                 self.frame_velocity[c] = moved if c in fresh and not jumped else np.zeros(3)
+            for c in ARM_CHAINS:
+                turned = self.reach_q[c] - previous_postures[c]
+                # no joint velocity from a flip either (a posture of another basin)
+                flipped = self.reach.limited.get(c, False) or float(np.max(np.abs(turned))) > REACH_FLIP_RAD
+                self.reach_velocity[c] = turned / dt_frame if c in fresh and not flipped else 0.0 * turned
         else:
             self.frame_velocity = {c: np.zeros(3) for c in nao.CHAINS}
+            self.reach_velocity = {c: np.zeros(len(q)) for c, q in self.reach_q.items()}
         if self.stance is None and frame.support == "double":
             self.stance = {c: frame.points[c].copy() for c in nao.CHAINS}
         self.frame = frame
@@ -374,10 +388,8 @@ class Controller:
                     continue
                 if self.wholebody is not None:
                     continue
-                desired[idx] = ik.step(
-                    chain, self.q[idx], goal, self.ik_method, gain=self.gain, damping=self.damping,
-                    dt=cfg.dt, target_velocity=v if cfg.feed_forward else None,
-                )  # fmt: skip
+                if mode == "track":  # a hold keeps the arm's posture (desired = the last command)
+                    desired[idx] = self.arm_step(chain, goal, v, ahead + lead)
             requested = frame.support
             swing_offset = self._swing_offset(frame)
             if self.wholebody is not None:
@@ -401,6 +413,46 @@ class Controller:
         self._balance(desired, info, state, measured, requested, swing_offset)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
+
+    def arm_step(self, chain: str, goal: FloatArray, velocity: FloatArray, ahead_s: float) -> FloatArray:
+        """(n,) the arm's next joint angles [rad] toward ``goal`` (3,) [m, torso frame] moving at
+        ``velocity`` (3,) [m/s]: the control solver's step (:func:`naoteleop.ik.step`, the seed's
+        law), blended with a joint-space step toward the closest point's posture
+        (:attr:`reach_q`, carried ``ahead_s`` [s] forward by its joint velocity):
+        ``q + dt (q*' + K (q* - q))``, with weight ``w`` in [0, 1].
+
+        The pull finishes an approach the seed's laws make very slowly: on the workspace boundary
+        (a straight arm, joints at limits) they converge toward the closest point at a vanishing
+        rate (300 iterations still 8-14 mm away), so an arm held there kept drifting. ``w`` is
+        the product of three ramps: the raw target out of reach (its distance from the closest
+        point past :data:`REACH_PULL_GAP_M`, over :data:`REACH_PULL_RAMP_M`), the arm near its
+        point (the solver's error below :data:`REACH_PULL_ERROR_M`, full at one ramp less) and
+        its posture near the closest point's (:data:`REACH_PULL_APART_RAD`). Far from the point
+        (fast motion, an arm turning to another basin) a joint-space pull measured worse than the
+        seed's law (arm error vs the reference, kinematic, dq: RMS 65-78 against 41-44 mm on
+        mixamo_arm_swings), so there ``w = 0``; inside the workspace too.
+        """
+        cfg = self.config
+        idx = self.slices[chain]
+        q = self.q[idx]
+        step = ik.step(
+            chain, q, goal, self.ik_method, gain=self.gain, damping=self.damping, dt=cfg.dt,
+            target_velocity=velocity if cfg.feed_forward else None,
+        )  # fmt: skip
+        gap = self.reach.gap.get(chain, 0.0)
+        if gap <= REACH_PULL_GAP_M:
+            return step
+        error = float(np.linalg.norm(kinematics.fk_matrix(chain, q)[:3, 3] - goal))
+        w = min((gap - REACH_PULL_GAP_M) / REACH_PULL_RAMP_M, 1.0)
+        w *= min(max((REACH_PULL_ERROR_M - error) / REACH_PULL_RAMP_M, 0.0), 1.0)
+        apart = float(np.max(np.abs(self.reach_q[chain] - q)))
+        w *= min(max((REACH_PULL_APART_RAD - apart) / (0.5 * REACH_PULL_APART_RAD), 0.0), 1.0)
+        if w == 0.0:
+            return step
+        q_velocity = self.reach_velocity[chain] if cfg.feed_forward else 0.0 * q
+        q_goal = self.reach_q[chain] + q_velocity * ahead_s
+        pulled = q + cfg.dt * (q_velocity + self.gain * (q_goal - q))
+        return np.asarray(np.clip((1.0 - w) * step + w * pulled, self.lower[idx], self.upper[idx]))
 
     def _whole_body(
         self,
@@ -486,8 +538,15 @@ class Controller:
         q = self.q.copy()
         for chain in ARM_CHAINS:
             idx = self.slices[chain]
-            q[idx] = ik.solve(chain, frame.points[chain], q0=self.q[idx], method=self.ik_method).q
+            raw = np.asarray(frame.points[chain], dtype=float)
+            solved = ik.solve(chain, raw, q0=self.q[idx], method=self.ik_method)
+            if solved.converged:
+                q[idx] = solved.q
+            else:  # out of reach: the closest point's posture (ArmReach's, as tracking will use)
+                self.reach.q[chain] = self.q[idx].copy()
+                _, q[idx] = self.reach.closest(chain, raw)
             self.reach_q[chain] = q[idx].copy()
+            self.reach.q[chain] = q[idx].copy()
         return q
 
     def move_toward(self, goal: FloatArray, state: RobotState) -> tuple[FloatArray, TickInfo]:
@@ -608,6 +667,23 @@ or kneeling it is lower than 0.2 m), where the backend measures it."""
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 MAX_LEAD_S = 0.5
 """At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
+REACH_PULL_GAP_M = 0.002
+REACH_PULL_ERROR_M = 0.02
+REACH_PULL_RAMP_M = 0.01
+"""The arm's joint-space pull toward its closest point's posture (:meth:`Controller.arm_step`)
+acts where the raw target is more than ``REACH_PULL_GAP_M`` out of reach (fully one ramp
+further) and the solver's own error is below ``REACH_PULL_ERROR_M`` (fully one ramp below) [m]."""
+REACH_PULL_APART_RAD = 0.4
+"""... and its posture is within this [rad] (one joint) of the arm's (fully within half of it)."""
+REACH_BASIN_COST_M = 0.015
+"""The arm's target keeps the arm's basin (its posture family) unless another basin's point is
+closer by more than this [m] (:class:`naoteleop.reach.ArmReach`'s ``max_posture_cost_m``; a
+posture 1.5 rad or more from the arm's costs all of it, a nearer one proportionally less):
+turning the arm over through 2.4 rad of ElbowYaw for a point 13 mm closer (NAO's right arm raised
+sideways to its ShoulderRoll limit, synthetic:right-arm-raise) is worse than the 13 mm."""
+REACH_FLIP_RAD = 0.3
+"""A closest point's posture turning a joint more than this [rad] between two frames changed
+basin: no joint velocity is fed forward from it."""
 
 
 class FrameFeed(Protocol):

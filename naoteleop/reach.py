@@ -7,14 +7,16 @@ it gets *stuck* in a local minimum against the limits (the target then lies far 
 arm does reach), and when it escapes, the point *jumps*.
 
 :class:`ArmReach` keeps, per arm, the last solution and a coarse table of the arm's workspace (a
-joint grid, built once): each frame it solves from the warm start and, unless that reaches the
-target, also from the table's nearest postures to the target, and keeps the closest result (the
-warm one unless another is closer by more than ``switch_margin_m``, so that equal branches do not
-alternate). A change of the closest point that the person's target did not make (a branch
-flip: the point moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at
-``max_speed_m_s`` toward the new point (and never more than ``max_step_m`` in a frame where the
-raw target moved less), never a jump, and the frame is marked ``limited`` (the controller then
-feeds no velocity forward from it).
+joint grid, built once): each frame it solves from the warm start (and from the arm's own
+posture) and, unless that reaches the target, also from the table's nearest postures to the
+target, and keeps the closest result (a result's distance counts ``posture_cost_m_rad`` more
+per radian that its posture differs from the arm's, up to ``max_posture_cost_m``, so that the
+arm keeps its basin where another is hardly closer and equal branches do not alternate). A
+change of the closest point that the person's target did not make (a branch flip: the point
+moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at ``max_speed_m_s``
+toward the new point (and never more than ``max_step_m`` in a frame where the raw target moved
+less), never a jump, and the arm's frame is marked ``limited`` (the controller then feeds no
+velocity forward from it).
 
 Solutions come from :func:`closest_from`, a projected Levenberg-Marquardt search of the closest
 point within the joint limits (the IK control laws converge slowly along the workspace boundary,
@@ -36,6 +38,12 @@ from naoteleop.nao import FloatArray
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 GRID_STEPS = (13, 9, 13, 9)
 """Grid points over ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll (WristYaw at 0): 13 689."""
+FAR_POSTURE_RAD = 0.5
+"""A solution this far [rad] (one joint) from the preferred posture sends the search to the table
+too, as a target not reached does."""
+NEAR_TABLE_M = 0.03
+"""Of the table postures within this [m] of the nearest one to a target, the one nearest the warm
+start in joint space is a start too (the arm's own basin, when the warm start is stuck)."""
 
 
 def batched_positions(chain: str, q: FloatArray) -> FloatArray:
@@ -80,12 +88,18 @@ def position_jacobian(chain: str, q: FloatArray) -> tuple[FloatArray, FloatArray
 
 
 def closest_from(
-    chain: str, target: FloatArray, q0: FloatArray, iterations: int = 15, tolerance_m: float = 1e-5
+    chain: str,
+    target: FloatArray,
+    q0: FloatArray,
+    iterations: int = 15,
+    tolerance_m: float = 1e-5,
+    max_step_rad: float = 0.5,
 ) -> tuple[FloatArray, FloatArray, float]:
     """(q (n,), position (3,), distance [m]) of a local minimum of |p(q) - target| within the
     joint limits, from ``q0``: projected Levenberg-Marquardt (joints at a limit that the gradient
-    pushes past it are held; steps are clipped into the limits and kept only if they bring the
-    effector closer; the damping grows on a rejected step and shrinks on an accepted one)."""
+    pushes past it are held; steps are capped at ``max_step_rad`` on any joint, clipped into the
+    limits and kept only if they bring the effector closer; the damping grows on a rejected step
+    and shrinks on an accepted one)."""
     lower, upper = nao.limits(chain)
     q = np.clip(np.asarray(q0, dtype=float), lower, upper)
     p, J = position_jacobian(chain, q)
@@ -105,6 +119,9 @@ def closest_from(
         for _ in range(6):
             A = Jf.T @ Jf + lam * np.eye(int(free.sum()))
             step[free] = -np.linalg.solve(A, Jf.T @ r)
+            largest = float(np.max(np.abs(step)))
+            if largest > max_step_rad:  # a local search: no leaps into another basin
+                step *= max_step_rad / largest
             q_new = np.clip(q + step, lower, upper)
             p_new, J_new = position_jacobian(chain, q_new)
             r_new = p_new - target
@@ -131,7 +148,9 @@ class ArmReach:
         q: {chain: (5,) warm start [rad]}.
         tolerance_m: a target is reached within this [m].
         candidates: the table's nearest postures solved from besides the warm start.
-        switch_margin_m: another solution replaces the warm one if closer by more than this [m].
+        posture_cost_m_rad: a solution's distance counts this much more per radian of its
+            largest joint difference from the preferred posture [m/rad], ...
+        max_posture_cost_m: ... but at most this much [m] (within the 5 mm of the reference test).
         jump_tolerance_m: the point may move this much more than the raw target per frame [m].
         max_speed_m_s: the speed at which a branch flip is followed [m/s].
         max_step_m: nor does the point move more than this in a frame where the raw target
@@ -141,47 +160,76 @@ class ArmReach:
     q: dict[str, FloatArray]
     tolerance_m: float = 1e-4
     candidates: int = 3
-    switch_margin_m: float = 2e-4
+    posture_cost_m_rad: float = 2.5e-3
+    max_posture_cost_m: float = 4e-3
     jump_tolerance_m: float = 0.01
     max_speed_m_s: float = 2.5
     max_step_m: float = 0.029
     iterations: int = 20
     point: dict[str, FloatArray] = field(default_factory=dict)  # the last output point
     raw: dict[str, FloatArray] = field(default_factory=dict)  # the last raw target
+    gap: dict[str, float] = field(default_factory=dict)  # the last raw target's distance [m]
+    # from its closest point (0: reached; before any rate limit)
+    limited: dict[str, bool] = field(default_factory=dict)  # the last frame's point rate-limited
     time: float = -math.inf
 
-    def closest(self, chain: str, target: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(position (3,), posture (5,)) closest to ``target`` found from the warm start and, unless
-        that reaches it, from the table's nearest postures in other basins; updates the warm
+    def closest(
+        self, chain: str, target: FloatArray, prefer: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """(position (3,), posture (5,)) closest to ``target`` found from the warm start, from
+        ``prefer`` (5,) (the arm's own posture, say; default: the warm start) and, unless those
+        reach it near ``prefer``, from the table's nearest postures in other basins (first, of the
+        table postures about as near the target, the one nearest ``prefer``). Of the solutions
+        found, the one of least distance plus ``posture_cost_m_rad`` times its largest joint
+        difference from ``prefer`` (at most ``max_posture_cost_m``): the arm keeps its basin
+        where another is hardly closer and equal branches do not alternate. Updates the warm
         start."""
-        q_best, x_best, d_best = closest_from(chain, target, self.q[chain], self.iterations)
-        if d_best > self.tolerance_m:
+        warm = np.asarray(self.q[chain], dtype=float)
+        home = warm if prefer is None else np.asarray(prefer, dtype=float)
+        found = [closest_from(chain, target, warm, self.iterations)]
+        if prefer is not None and float(np.max(np.abs(home - warm))) > 1e-6:
+            found.append(closest_from(chain, target, home, self.iterations))
+        best = min(found, key=lambda f: f[2])
+        if best[2] > self.tolerance_m or float(np.max(np.abs(best[0] - home))) > FAR_POSTURE_RAD:
             q_table, x_table = workspace_table(chain)
             d = np.sqrt(np.einsum("ij,ij->i", x_table - target, x_table - target))
             order = np.argsort(d)[: 8 * self.candidates]  # the nearest table postures first
+            # and first of all, of the table postures about as near, the one nearest ``prefer``
+            near_target = np.nonzero(d <= d[order[0]] + NEAR_TABLE_M)[0]
+            nearest = near_target[np.argmin(np.linalg.norm(q_table[near_target] - home, axis=1))]
             tried: list[FloatArray] = []
-            for i in order:
-                if len(tried) == self.candidates:
+            for i in np.concatenate(([nearest], order)):
+                if len(tried) == self.candidates + 1:
                     break
                 q0 = q_table[i]
-                if any(float(np.max(np.abs(q0 - q))) < 0.3 for q in (q_best, *tried)):
+                if any(float(np.max(np.abs(q0 - q))) < 0.3 for q in (*(f[0] for f in found), *tried)):
                     continue  # the same basin as one already solved
                 tried.append(q0)
-                q, x, dist = closest_from(chain, target, q0, 2 * self.iterations)
-                if dist < d_best - self.switch_margin_m:
-                    q_best, x_best, d_best = q, x, dist
+                found.append(closest_from(chain, target, q0, 2 * self.iterations))
+        q_best, x_best, _ = min(
+            found,
+            key=lambda f: (
+                f[2]
+                + min(self.posture_cost_m_rad * float(np.max(np.abs(f[0] - home))), self.max_posture_cost_m)
+            ),
+        )
         self.q[chain] = q_best
         return x_best, q_best
 
-    def update(self, t: float, targets: dict[str, FloatArray]) -> tuple[dict[str, FloatArray], bool]:
-        """The arms' points for a frame at ``t`` [s] of raw ``targets`` {chain: (3,)}, and whether
-        a branch flip was rate-limited in this frame."""
+    def update(
+        self, t: float, targets: dict[str, FloatArray], prefer: dict[str, FloatArray] | None = None
+    ) -> tuple[dict[str, FloatArray], bool]:
+        """The arms' points for a frame at ``t`` [s] of raw ``targets`` {chain: (3,)} (``prefer``:
+        {chain: (5,)} postures to stay near, see :meth:`closest`), and whether a branch flip was
+        rate-limited in this frame."""
         dt = t - self.time
         out: dict[str, FloatArray] = {}
         limited = False
         for chain in ARM_CHAINS:
+            self.limited[chain] = False
             raw = np.asarray(targets[chain], dtype=float)
-            point, _ = self.closest(chain, raw)
+            point, _ = self.closest(chain, raw, None if prefer is None else prefer.get(chain))
+            self.gap[chain] = float(np.linalg.norm(raw - point))
             previous = self.point.get(chain)
             if previous is not None and 0.0 < dt < 0.5:
                 moved = float(np.linalg.norm(point - previous))
@@ -192,6 +240,7 @@ class ArmReach:
                 if moved > allowed:
                     point = previous + (point - previous) * (allowed / moved)
                     limited = True
+                    self.limited[chain] = True
             self.point[chain] = point
             self.raw[chain] = raw
             out[chain] = point
