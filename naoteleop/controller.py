@@ -118,6 +118,8 @@ class ControllerConfig:
         ease_speed_rad_s: joint speed used when easing to the safe posture [rad/s].
         ease_accel_rad_s2: joint acceleration of the easing profile [rad/s^2].
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
+        pinv_ratio: the ``matrix`` arms' singular-value damping ratio
+            (:data:`naoteleop.ik.MATRIX_DAMPING_RATIO`; 0 = the seed's pure Moore-Penrose law).
     """
 
     solver: Solver = "dq"
@@ -132,6 +134,7 @@ class ControllerConfig:
     ease_speed_rad_s: float = 1.0
     ease_accel_rad_s2: float = 2.0
     mirror: bool = False
+    pinv_ratio: float = ik.MATRIX_DAMPING_RATIO
 
     def __post_init__(self) -> None:
         check_solver(self.solver)
@@ -148,6 +151,8 @@ class ControllerConfig:
                 raise InvalidInputError(f"controller option {name} must be > 0, got {value}")
         if self.velocity_fraction > 1.0:
             raise InvalidInputError(f"velocity_fraction must be <= 1, got {self.velocity_fraction}")
+        if not (math.isfinite(self.pinv_ratio) and self.pinv_ratio >= 0):
+            raise InvalidInputError(f"controller option pinv_ratio must be >= 0, got {self.pinv_ratio}")
         for name in ("gain", "damping"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0):
@@ -437,7 +442,7 @@ class Controller:
         q = self.q[idx]
         step = ik.step(
             chain, q, goal, self.ik_method, gain=self.gain, damping=self.damping, dt=cfg.dt,
-            target_velocity=velocity if cfg.feed_forward else None,
+            target_velocity=velocity if cfg.feed_forward else None, pinv_ratio=cfg.pinv_ratio,
         )  # fmt: skip
         gap = self.reach.gap.get(chain, 0.0)
         if gap <= REACH_PULL_GAP_M:
@@ -872,6 +877,7 @@ def _run(
     if stop_error is not None:  # the run went well, the link was lost while stopping: say it
         raise stop_error
     gain, damping = config.gains
+    legs = None if controller is None else controller.balancer
     counts = counter.result()
     if feed is not None:
         stats.update(feed.stats())
@@ -879,8 +885,11 @@ def _run(
         "source": motion.source if motion is not None else feed.source if feed is not None else "",
         "backend": robot.name,
         "solver": config.solver,
-        "gain": gain,
+        "gain": gain,  # the arms' (the wb QP's hand gain); the legs' own below
         "damping": damping,
+        # the legs' IK gains: the balance's own (None: no per-limb balance, e.g. wb)
+        "leg_gain": None if legs is None else legs.gain,
+        "leg_damping": None if legs is None else legs.damping,
         "preset": config.preset,
         "rate_hz": config.rate_hz,
         "feed_forward": config.feed_forward,
@@ -948,7 +957,8 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
     from naoteleop import report
 
     keys = (
-        "source", "backend", "solver", "gain", "damping", "preset", "rate_hz", "feed_forward",
+        "source", "backend", "solver", "gain", "damping", "leg_gain", "leg_damping", "preset", "rate_hz",
+        "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
         "fell_at_s", "fall_reason", "skipped_leading_frames",

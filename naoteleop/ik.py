@@ -1,7 +1,8 @@
 """Position inverse kinematics of one NAO chain, two ways behind one interface.
 
 * ``"matrix"``: homogeneous-matrix FK, geometric translation Jacobian, Moore-Penrose
-  pseudo-inverse (seed eq. 2.29; what NAOqi's ALMath does).
+  pseudo-inverse (seed eq. 2.29; what NAOqi's ALMath does), its singular values damped relative
+  to the largest (:data:`MATRIX_DAMPING_RATIO`, 1 %: smooth near singularities; 0 = the pure law).
 * ``"dq"``: the seed's Algorithm 1: translation error from DQRobotics dual quaternions
   (t = 2 D(x) P(x)^*), DQRobotics' translation Jacobian, damped pseudo-inverse
   ``J^T (J J^T + k^2 I)^-1`` with damping ``k``.
@@ -190,20 +191,36 @@ def _damped_pinv_times(
     return np.asarray(np.array(w) @ J)
 
 
-PINV_RCOND = 1e-2
-"""Singular values below this fraction of the largest are dropped by the Moore-Penrose inverse
-(numpy's ``rcond``): near a singularity the undamped inverse otherwise takes huge steps. On 150
-random reachable left-arm targets from the fixed start: 84% converge with 1e-6, 93% with 1e-2."""
+MATRIX_DAMPING_RATIO = 1e-2
+"""The ``"matrix"`` law's regularisation: each singular value s of J is inverted as
+``s / (s^2 + (r s_max)^2)`` with this ratio ``r`` (a damping relative to J's largest singular
+value ``s_max``), not ``1 / s``. That is the Moore-Penrose inverse within 1 % for s > 10 r s_max
+(the relative difference is ``1 / (1 + (s / (r s_max))^2)``), and near a singularity it goes
+smoothly to 0 (at most ``1 / (2 r s_max)``) instead of growing without bound. Before, singular
+values below 1 % of the largest were dropped (numpy's ``rcond = 1e-2``): the 100 Hz step jumped
+(from 1/s = 100 / s_max to 0) when one crossed 1 %. ``0`` selects the seed's pure Moore-Penrose
+inverse (``numpy.linalg.pinv``: only numerical zeros dropped)."""
 
 
-def _moore_penrose_times(J: FloatArray, v: FloatArray) -> FloatArray:
-    return np.asarray(np.linalg.pinv(J, rcond=PINV_RCOND) @ v)
+def _moore_penrose_times(J: FloatArray, v: FloatArray, ratio: float | None = None) -> FloatArray:
+    """``J^+ v`` of the ``"matrix"`` law: the singular-value-damped inverse of
+    :data:`MATRIX_DAMPING_RATIO` (``ratio`` = another; 0: the pure Moore-Penrose inverse)."""
+    r = MATRIX_DAMPING_RATIO if ratio is None else ratio
+    if r == 0.0:
+        return np.asarray(np.linalg.pinv(J) @ v)
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    if S[0] == 0.0:
+        return np.zeros(J.shape[1])
+    inverse = S / (S * S + (r * S[0]) ** 2)
+    return np.asarray(Vt.T @ (inverse * (U.T @ v)))
 
 
-def _delta(method: Method, J: FloatArray, v: FloatArray, damping: float) -> FloatArray:
+def _delta(
+    method: Method, J: FloatArray, v: FloatArray, damping: float, ratio: float | None = None
+) -> FloatArray:
     if method == "dq":
         return _damped_pinv_times(J, v, damping)
-    return _moore_penrose_times(J, v)
+    return _moore_penrose_times(J, v, ratio)
 
 
 def step(
@@ -218,6 +235,7 @@ def step(
     target_velocity: ArrayLike | None = None,
     fixed: Mapping[str, float] | None = None,
     threshold_m: float = 0.0,
+    pinv_ratio: float | None = None,
 ) -> FloatArray:
     """One control step: ``q + dt J^+ (v_d + K (target - p(q)))``, clipped to the joint limits.
 
@@ -232,6 +250,8 @@ def step(
         target_velocity: (3,) feed-forward target velocity v_d [m/s]; ``None`` = 0 (the seed).
         fixed: {joint name: angle} held at that value and left out of the Jacobian.
         threshold_m: no motion while the error is below this (the seed's threshold).
+        pinv_ratio: the ``"matrix"`` law's singular-value damping ratio (``None`` =
+            :data:`MATRIX_DAMPING_RATIO`; 0 = the seed's pure Moore-Penrose inverse).
 
     A joint at a limit that the step would push further out is taken out of the Jacobian for
     this step, so that the other joints take up the motion instead of the step being lost to the
@@ -273,14 +293,14 @@ def step(
         v = v + check_target(chain_name, target_velocity)
     if fixed or at_limit:
         free = _free_mask(chain_name, fixed)
-        delta = _delta(method, J * free, v, damping) * free
+        delta = _delta(method, J * free, v, damping, pinv_ratio) * free
         if at_limit:  # joints held by a limit leave the Jacobian, the others take up the motion
             pushing_out = ((q_arr <= lower) & (delta < 0)) | ((q_arr >= upper) & (delta > 0))
             if np.any(pushing_out):
                 free = free * ~pushing_out
-                delta = _delta(method, J * free, v, damping) * free
+                delta = _delta(method, J * free, v, damping, pinv_ratio) * free
     else:
-        delta = _delta(method, J, v, damping)
+        delta = _delta(method, J, v, damping, pinv_ratio)
     q_new = q_arr + dt * delta
     if not math.isfinite(q_new @ q_new):  # a singular Moore-Penrose step: stay put
         return q_arr

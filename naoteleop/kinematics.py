@@ -79,6 +79,21 @@ def _fixed_link_parts(chain_name: str) -> tuple[FloatArray, FloatArray, FloatArr
     return fixed, model.mdh[:, 0].copy(), model.mdh[:, 1].copy()
 
 
+def _moving_parts(theta: FloatArray, d: FloatArray) -> FloatArray:
+    """(..., n, 4, 4) the joint-dependent ``Rz(theta) Tz(d)`` of each link for (..., n) angles
+    ``theta`` (offsets included) and (n,) offsets ``d`` [m]."""
+    c, s = np.cos(theta), np.sin(theta)
+    moving = np.zeros((*theta.shape, 4, 4))
+    moving[..., 0, 0] = c
+    moving[..., 0, 1] = -s
+    moving[..., 1, 0] = s
+    moving[..., 1, 1] = c
+    moving[..., 2, 2] = 1.0
+    moving[..., 2, 3] = d
+    moving[..., 3, 3] = 1.0
+    return moving
+
+
 def joint_frames(chain_name: str, q: ArrayLike) -> FloatArray:
     """(n + 1, 4, 4) poses in the torso frame of MDH frames 1..n (joint i turns about the z axis
     of frame i) followed by the effector frame."""
@@ -86,17 +101,7 @@ def joint_frames(chain_name: str, q: ArrayLike) -> FloatArray:
     q_arr = check_q(chain_name, q)
     fixed, theta0, d = _fixed_link_parts(chain_name)
     n = model.dof
-    theta = theta0 + q_arr
-    c, s = np.cos(theta), np.sin(theta)
-    moving = np.zeros((n, 4, 4))  # Rz(theta) Tz(d)
-    moving[:, 0, 0] = c
-    moving[:, 0, 1] = -s
-    moving[:, 1, 0] = s
-    moving[:, 1, 1] = c
-    moving[:, 2, 2] = 1.0
-    moving[:, 2, 3] = d
-    moving[:, 3, 3] = 1.0
-    links = fixed @ moving
+    links = fixed @ _moving_parts(theta0 + q_arr, d)
     out = np.empty((n + 1, 4, 4))
     T = model.T_torso_from_base
     for i in range(n):
@@ -104,6 +109,18 @@ def joint_frames(chain_name: str, q: ArrayLike) -> FloatArray:
         out[i] = T
     out[n] = T @ model.T_last_from_effector
     return out
+
+
+def effector_positions(chain_name: str, q: FloatArray) -> FloatArray:
+    """(M, 3) effector positions in the torso frame for (M, n) joint angles: :func:`joint_frames`'
+    product for M postures at once (no checks: finite angles of the chain's length)."""
+    model = nao.chain(chain_name)
+    fixed, theta0, d = _fixed_link_parts(chain_name)
+    links = fixed[None] @ _moving_parts(theta0[None, :] + np.asarray(q, dtype=float), d)
+    T = np.broadcast_to(model.T_torso_from_base, (len(links), 4, 4))
+    for i in range(model.dof):
+        T = T @ links[:, i]
+    return np.asarray((T @ model.T_last_from_effector)[:, :3, 3])
 
 
 def fk_matrix(chain_name: str, q: ArrayLike) -> FloatArray:

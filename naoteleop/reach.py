@@ -15,13 +15,13 @@ arm keeps its basin where another is hardly closer and equal branches do not alt
 change of the closest point that the person's target did not make (a branch flip: the point
 moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at ``max_speed_m_s``
 toward the new point (and never more than ``max_step_m`` in a frame where the raw target moved
-less), never a jump, and the arm's frame is marked ``limited`` (the controller then feeds no
-velocity forward from it).
+less than ``still_m``), never a jump, and the arm's frame is marked ``limited`` (the controller
+then feeds no velocity forward from it).
 
 Solutions come from :func:`closest_from`, a projected Levenberg-Marquardt search of the closest
 point within the joint limits (the IK control laws converge slowly along the workspace boundary,
-where a target beyond it puts them); the table from batched modified-DH forward kinematics of
-:mod:`naoteleop.kinematics`' chain data.
+where a target beyond it puts them); the table from :func:`naoteleop.kinematics.effector_positions`
+(batched modified-DH forward kinematics).
 """
 
 from __future__ import annotations
@@ -47,24 +47,9 @@ start in joint space is a start too (the arm's own basin, when the warm start is
 
 
 def batched_positions(chain: str, q: FloatArray) -> FloatArray:
-    """(M, 3) effector positions in the torso frame for (M, n) joint angles (modified DH)."""
-    model = nao.chain(chain)
-    fixed, theta0, d = kinematics._fixed_link_parts(chain)
-    theta = theta0[None, :] + q
-    M, n = q.shape
-    c, s = np.cos(theta), np.sin(theta)
-    T = np.broadcast_to(model.T_torso_from_base, (M, 4, 4)).copy()
-    for i in range(n):
-        moving = np.zeros((M, 4, 4))
-        moving[:, 0, 0] = c[:, i]
-        moving[:, 0, 1] = -s[:, i]
-        moving[:, 1, 0] = s[:, i]
-        moving[:, 1, 1] = c[:, i]
-        moving[:, 2, 2] = 1.0
-        moving[:, 2, 3] = d[i]
-        moving[:, 3, 3] = 1.0
-        T = T @ (fixed[i] @ moving)
-    return np.asarray((T @ model.T_last_from_effector)[:, :3, 3])
+    """(M, 3) effector positions in the torso frame for (M, n) joint angles
+    (:func:`naoteleop.kinematics.effector_positions`)."""
+    return kinematics.effector_positions(chain, q)
 
 
 @cache
@@ -154,7 +139,8 @@ class ArmReach:
         jump_tolerance_m: the point may move this much more than the raw target per frame [m].
         max_speed_m_s: the speed at which a branch flip is followed [m/s].
         max_step_m: nor does the point move more than this in a frame where the raw target
-            moved less [m].
+            moved less than ``still_m`` [m].
+        still_m: a frame's raw target moving less than this [m] makes no jump.
     """
 
     q: dict[str, FloatArray]
@@ -165,6 +151,7 @@ class ArmReach:
     jump_tolerance_m: float = 0.01
     max_speed_m_s: float = 2.5
     max_step_m: float = 0.029
+    still_m: float = 0.03
     iterations: int = 20
     point: dict[str, FloatArray] = field(default_factory=dict)  # the last output point
     raw: dict[str, FloatArray] = field(default_factory=dict)  # the last raw target
@@ -235,7 +222,7 @@ class ArmReach:
                 moved = float(np.linalg.norm(point - previous))
                 raw_moved = float(np.linalg.norm(raw - self.raw[chain]))
                 allowed = raw_moved + max(self.jump_tolerance_m, self.max_speed_m_s * dt)
-                if raw_moved < self.max_step_m:  # a step the person did not make stays small
+                if raw_moved < self.still_m:  # a step the person did not make stays small
                     allowed = min(allowed, self.max_step_m)
                 if moved > allowed:
                     point = previous + (point - previous) * (allowed / moved)

@@ -137,6 +137,32 @@ def torso_rotation(
     return np.stack([x, y, z], axis=-1), ok_z & ok_y
 
 
+ARM_FRAMES: tuple[str, ...] = ("heading", "torso")
+"""The frames the arm targets can live in: ``"heading"`` (default): gravity-aligned, z up, x the
+human torso's forward direction made horizontal (its heading); ``"torso"``: the human torso
+frame itself (the seed's). A person bending forward with hanging arms keeps them hanging in the
+heading frame; in the torso frame the arms rise with the bend (60 degrees forward: the robot,
+standing upright, lifted its arms 60 degrees). The legs stay in the torso frame."""
+
+HEADING_MIN_HORIZONTAL = 0.2
+"""A torso whose forward axis is within asin(0.2) = 11.5 degrees of vertical (lying down) has no
+heading: the arms then use the torso frame."""
+
+
+def heading_rotation(R: FloatArray) -> FloatArray:
+    """(..., 3, 3) ``R_world_from_heading`` of (..., 3, 3) ``R_world_from_torso`` (see
+    :data:`ARM_FRAMES`; the torso frame itself where its forward axis is near vertical)."""
+    x = np.array(R[..., :, 0], dtype=float)
+    x[..., 2] = 0.0
+    n = np.linalg.norm(x, axis=-1, keepdims=True)
+    ok = n[..., 0] > HEADING_MIN_HORIZONTAL
+    x = x / np.where(n > 0.0, n, 1.0)
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), x.shape)
+    y = np.cross(z, x)
+    heading = np.stack([x, y, z], axis=-1)
+    return np.where(ok[..., None, None], heading, R)
+
+
 def _fill_forward(values: FloatArray, ok: np.ndarray, default: FloatArray) -> FloatArray:
     """(N, ...) values where not ok replaced by the last ok value (``default`` before any)."""
     if ok.all():
@@ -379,6 +405,7 @@ class Retargeter:
         max_speed, confirm_frames, reacquire_after: :class:`naoteleop.filters.JointGuard` options.
         support_options: :class:`SupportDetector` options (raise_ratio, release_ratio,
             confirm_time, min_dwell).
+        arm_frame: the frame the arm targets live in (:data:`ARM_FRAMES`; default ``"heading"``).
     """
 
     def __init__(
@@ -391,8 +418,13 @@ class Retargeter:
         confirm_frames: int = 3,
         reacquire_after: float = 0.5,
         support_options: Mapping[str, float] | None = None,
+        arm_frame: str = "heading",
     ) -> None:
+        if arm_frame not in ARM_FRAMES:
+            raise UnknownNameError("arm target frame", arm_frame, ARM_FRAMES)
+        self.arm_frame = arm_frame
         self._options: dict[str, Any] = {
+            "arm_frame": arm_frame,
             "mirror": mirror,
             "filter": filter,
             "human_leg_length": human_leg_length,
@@ -469,6 +501,8 @@ class Retargeter:
         # all four chains at once: (4, 2, 3) segment vectors in the torso frame (row vectors: v R)
         ends = pos_arr[self._chain_idx]
         local = (ends[:, 1:] - ends[:, :-1]) @ self.last_R
+        if self.arm_frame == "heading":  # the arms (chains 0, 1) in the gravity-aligned heading frame
+            local[:2] = (ends[:2, 1:] - ends[:2, :-1]) @ heading_rotation(self.last_R)
         if self.mirror:
             local = local * _MIRROR_Y
         with np.errstate(over="ignore", invalid="ignore"):  # an overflowing joint: inf, not ok below
@@ -569,6 +603,7 @@ def retarget(
     confirm_frames: int = 3,
     reacquire_after: float = 0.5,
     support_options: Mapping[str, float] | None = None,
+    arm_frame: str = "heading",
 ) -> Targets:
     """Retarget a whole clip (same options and results as :class:`Retargeter`, except that the
     leg length defaults to the clip's :meth:`~naoteleop.skeleton.Motion.leg_length`)."""
@@ -594,6 +629,9 @@ def retarget(
     ok_R &= np.all(seen[:, [idx[j] for j in TORSO_JOINTS]], axis=1)
     flags |= np.where(ok_R, 0, int(Flag.DEGENERATE))
     R = _fill_forward(R, ok_R, np.eye(3))
+    if arm_frame not in ARM_FRAMES:
+        raise UnknownNameError("arm target frame", arm_frame, ARM_FRAMES)
+    R_arms = heading_rotation(R) if arm_frame == "heading" else R
     sources = _source_joints(mirror)
     points = np.empty((n, 4, 3))
     down = np.array([0.0, 0.0, -1.0])
@@ -601,7 +639,9 @@ def retarget(
         joints = sources[chain]
         seg = robot_segments(chain)
         chain_seen = np.all(seen[:, [idx[j] for j in joints]], axis=1)
-        u1, u2, offset, ok = _chain_targets(R, pos, chain, joints, mirror)
+        u1, u2, offset, ok = _chain_targets(
+            R_arms if chain in ("LArm", "RArm") else R, pos, chain, joints, mirror
+        )
         ok &= chain_seen
         flags |= np.where(ok | ~chain_seen, 0, int(Flag.DEGENERATE))
         flags |= np.where(chain_seen, 0, int(Flag.NO_DATA))
@@ -622,6 +662,7 @@ def retarget(
     if not all(np.all(np.isfinite(v)) for v in pts.values()):  # cannot happen; never emit NaN
         raise InvalidInputError(f"retarget({motion.source}): non-finite targets")
     options: dict[str, object] = {
+        "arm_frame": arm_frame,
         "mirror": mirror,
         "filter": None if filter is None else dict(filter),
         "max_speed": max_speed,

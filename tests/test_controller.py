@@ -8,7 +8,7 @@ from collections.abc import Mapping
 import numpy as np
 import pytest
 
-from naoteleop import controller, kinematics, nao, sources
+from naoteleop import controller, ik, kinematics, nao, sources
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.robots.base import RobotState
 from naoteleop.robots.kinematic import KinematicRobot
@@ -321,3 +321,15 @@ def test_untracked_head_or_legs_do_not_freeze_the_arms(untracked: tuple[str, ...
     assert roll.min() < -1.0  # the right arm went up
     error = np.linalg.norm(log.reached["RArm"] - log.targets["RArm"], axis=1)
     assert np.isfinite(error).mean() > 0.8 and np.nanmax(error) < 0.03
+
+
+def test_metrics_report_the_legs_own_gains() -> None:
+    """--gain/--damping set the arms' law; the legs keep the balance's own IK gains, and the metrics
+    say both (they reported the arms' gains as the run's)."""
+    config = controller.ControllerConfig(solver="dq", gain=4.0, damping=0.02)
+    metrics = controller.run_metrics(controller.run(sources.synthetic("stand"), RecordingRobot(), config))
+    assert (metrics["gain"], metrics["damping"]) == (4.0, 0.02)
+    assert (metrics["leg_gain"], metrics["leg_damping"]) == (ik.DEFAULT_GAIN, ik.DEFAULT_DAMPING)
+    wb = controller.ControllerConfig(solver="wb")
+    metrics = controller.run_metrics(controller.run(sources.synthetic("stand"), RecordingRobot(), wb))
+    assert metrics["leg_gain"] is None and metrics["leg_damping"] is None  # one QP: no leg IK gains

@@ -192,3 +192,34 @@ def test_dq_step_is_algorithm_1(chain: str, seed: int, feed_forward: bool) -> No
     J_held[:, 0] = 0.0
     delta_held = J_held.T @ np.linalg.solve(J_held @ J_held.T + damping**2 * np.eye(3), v_d + gain * error)
     np.testing.assert_allclose(held, np.clip(q + dt * delta_held, lower, upper), atol=1e-12)
+
+
+def test_matrix_law_is_continuous_where_a_singular_value_crosses_one_percent() -> None:
+    """The matrix law's inverse (singular values damped relative to the largest) changes little when
+    a singular value passes 1 % of the largest (numpy's rcond = 1e-2 truncation, the law before,
+    jumped from 1/s to 0 there); far from singular it is the Moore-Penrose inverse, and ratio 0 is
+    numpy's pure pseudo-inverse."""
+    rng = np.random.default_rng(4)
+    U, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    V, _ = np.linalg.qr(rng.normal(size=(5, 5)))
+    v = rng.normal(size=3)
+
+    def jacobian(s3: float) -> np.ndarray:
+        return U @ np.diag([0.2, 0.1, s3]) @ V[:3]
+
+    below, above = jacobian(0.2 * 0.0099), jacobian(0.2 * 0.0101)
+    jump = np.linalg.norm(ik._moore_penrose_times(above, v) - ik._moore_penrose_times(below, v))
+    truncated = np.linalg.norm(np.linalg.pinv(above, rcond=1e-2) @ v - np.linalg.pinv(below, rcond=1e-2) @ v)
+    assert truncated > 100.0 * jump  # the old law jumped; this one does not
+    assert jump < 0.02 * np.linalg.norm(ik._moore_penrose_times(above, v))
+    regular = jacobian(0.05)
+    pure_regular = np.linalg.pinv(regular) @ v  # s_min = 25 r s_max: within 1 / (1 + 25^2)
+    difference = np.linalg.norm(ik._moore_penrose_times(regular, v) - pure_regular)
+    assert difference < 2e-3 * np.linalg.norm(pure_regular)
+    np.testing.assert_allclose(ik._moore_penrose_times(above, v, 0.0), np.linalg.pinv(above) @ v)
+    q = ik.default_start("LArm")
+    pure = ik.step("LArm", q, [0.1, 0.2, 0.0], "matrix", pinv_ratio=0.0)
+    J = ik.position_and_jacobian("LArm", q, "matrix")[1]
+    p = ik.position_and_jacobian("LArm", q, "matrix")[0]
+    expected = q + ik.DEFAULT_DT * np.linalg.pinv(J) @ (ik.DEFAULT_GAIN * (np.array([0.1, 0.2, 0.0]) - p))
+    np.testing.assert_allclose(pure, np.clip(expected, *nao.limits("LArm")), atol=1e-12)

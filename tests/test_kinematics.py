@@ -186,3 +186,16 @@ def test_inputs_are_not_mutated() -> None:
     kinematics.fk("LArm", q, method="dq")
     kinematics.translation_jacobian("LArm", q, method="dq")
     np.testing.assert_array_equal(q, before)
+
+
+@pytest.mark.parametrize("chain", ["LArm", "RArm"])
+def test_batched_effector_positions_match_the_urdf(chain: str) -> None:
+    """kinematics.effector_positions (M postures at once; ArmReach's workspace table) against the
+    URDF's own kinematics (tests/reach_reference.py), at random postures inside the limits."""
+    import reach_reference
+
+    lower, upper = nao.limits(chain)
+    q = np.random.default_rng(7).uniform(lower, upper, size=(200, len(lower)))
+    np.testing.assert_allclose(
+        kinematics.effector_positions(chain, q), reach_reference.gripper_positions(chain, q), atol=1e-6
+    )

@@ -3,15 +3,18 @@ is what bench/make_corpus.py builds, support and arm targets on fast real motion
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from naoteleop import cli, ik
+from naoteleop import cli, controller, ik
 from naoteleop.reach import ArmReach
 from naoteleop.retarget import Retargeter
+from naoteleop.robots.base import make_robot
+from naoteleop.skeleton import Motion
 from naoteleop.sources import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +53,28 @@ def test_corpus_index_matches_the_files() -> None:
 
 
 FAST_EXCERPTS = (("mixamo_tpose_131_03", 0.0, 4.0), ("mixamo_arm_swings", 1.0, 2.5))
+_REFERENCE: dict[tuple[str, bytes], np.ndarray] = {}
+
+
+def _reference(chain: str, targets: np.ndarray) -> np.ndarray:
+    """(N, 3) the independent reference's closest reachable points of (N, 3) raw targets (each
+    point computed once per test session: both reference tests see the same raw targets)."""
+    import reach_reference as reference
+
+    out = np.empty_like(targets)
+    for i, x in enumerate(targets):
+        key = (chain, np.round(x, 12).tobytes())
+        if key not in _REFERENCE:
+            _REFERENCE[key] = reference.closest_reachable(chain, x)
+        out[i] = _REFERENCE[key]
+    return out
+
+
+def _excerpt(clip: str, start_s: float, end_s: float) -> Motion:
+    motion = load(CORPUS / f"{clip}.bvh")
+    keep = (motion.times >= start_s) & (motion.times < end_s)
+    first = int(np.argmax(keep))
+    return motion[first : first + int(keep.sum())]
 
 
 def test_arm_targets_match_the_independent_reference() -> None:
@@ -65,10 +90,7 @@ def test_arm_targets_match_the_independent_reference() -> None:
 
     good_frames, all_frames, unreachable = 0, 0, 0
     for clip, start_s, end_s in FAST_EXCERPTS:
-        motion = load(CORPUS / f"{clip}.bvh")
-        keep = (motion.times >= start_s) & (motion.times < end_s)
-        first = int(np.argmax(keep))
-        motion = motion[first : first + int(keep.sum())]
+        motion = _excerpt(clip, start_s, end_s)
         retargeter = Retargeter()
         reach = ArmReach(q={c: ik.default_start(c) for c in ARMS})
         first_targets = retargeter.update(motion.frame(0))
@@ -88,7 +110,7 @@ def test_arm_targets_match_the_independent_reference() -> None:
                 raw[c].append(targets.points[c].copy())
         for c in ARMS:
             P, R = np.array(ours[c]), np.array(raw[c])
-            ref = reference.closest_reachable_series(c, R)
+            ref = _reference(c, R)
             unreachable += int(np.sum(np.linalg.norm(R - ref, axis=1) > 0.005))
             error = np.linalg.norm(P - ref, axis=1)
             reached = np.linalg.norm(reference.gripper_positions(c, np.array(postures[c])) - P, axis=1) < 1e-6
@@ -102,3 +124,44 @@ def test_arm_targets_match_the_independent_reference() -> None:
             assert not np.any((step > 0.03) & (raw_step < 0.03)), (clip, c)
     assert good_frames >= 0.99 * all_frames, (good_frames, all_frames)
     assert unreachable > 20  # the clips do leave the workspace: the search is exercised
+
+
+def _record_targets(
+    points: dict[str, dict[float, np.ndarray]],
+    raw: dict[str, dict[float, np.ndarray]],
+    event: controller.TickEvent,
+) -> None:
+    """Each tracked frame's arm targets ({chain: {frame time: (3,)}}) and raw targets, from a tick."""
+    frame = event.controller.frame
+    if frame is not None and event.info.mode == "track":
+        for c in ARMS:
+            points[c][frame.time] = frame.points[c].copy()
+            raw[c][frame.time] = event.controller.raw_points[c].copy()
+
+
+def test_controller_arm_targets_match_the_independent_reference() -> None:
+    """The same excerpts run by the controller (kinematic backend, dq): every frame's arm target
+    (:meth:`Controller.reachable`: ArmReach from the arm's own posture, its basin kept unless
+    another is 15 mm closer) against the independent reference: within 5 mm on at least 99 % of
+    the arm-frames, and no step of more than 30 mm in a frame where the raw target moved less."""
+    good_frames, all_frames = 0, 0
+    for clip, start_s, end_s in FAST_EXCERPTS:
+        points: dict[str, dict[float, np.ndarray]] = {c: {} for c in ARMS}
+        raw: dict[str, dict[float, np.ndarray]] = {c: {} for c in ARMS}
+        record = functools.partial(_record_targets, points, raw)
+        options = controller.RunOptions(on_tick=record)
+        controller.run(
+            _excerpt(clip, start_s, end_s), make_robot("kinematic"), controller.ControllerConfig(), options
+        )
+        for c in ARMS:
+            times = sorted(points[c])
+            P = np.array([points[c][t] for t in times])
+            R = np.array([raw[c][t] for t in times])
+            error = np.linalg.norm(P - _reference(c, R), axis=1)
+            good_frames += int(np.sum(error < 0.005))
+            all_frames += len(error)
+            step = np.linalg.norm(np.diff(P, axis=0), axis=1)
+            raw_step = np.linalg.norm(np.diff(R, axis=0), axis=1)
+            assert not np.any((step > 0.03) & (raw_step < 0.03)), (clip, c, step[raw_step < 0.03].max())
+    assert all_frames > 600
+    assert good_frames >= 0.99 * all_frames, (good_frames, all_frames)

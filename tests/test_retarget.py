@@ -113,15 +113,33 @@ def _transform_motion(m: Motion, R: np.ndarray, shift: np.ndarray, scale: float 
     return m.replace(positions=scale * (m.positions @ R.T) + shift)
 
 
-def test_invariant_to_pose_in_room_and_body_size() -> None:
+@pytest.mark.parametrize("arm_frame", ["heading", "torso"])
+def test_invariant_to_pose_in_room_and_body_size(arm_frame: str) -> None:
+    """Turned, moved and scaled: the same targets. In the torso frame also leaning (the whole
+    scene tilted); the heading frame keeps gravity, so there only turned about the vertical."""
     m = synthetic("both-arms")
-    base = retarget(m)
-    R = Rotation.from_euler("zyx", [1.1, 0.4, -0.3]).as_matrix()  # turned and leaning
+    base = retarget(m, arm_frame=arm_frame)
+    angles = [1.1, 0.4, -0.3] if arm_frame == "torso" else [1.1, 0.0, 0.0]  # turned (and leaning)
+    R = Rotation.from_euler("zyx", angles).as_matrix()
     moved = retarget(
-        _transform_motion(m, R, np.array([2.0, -1.0, 0.5]), 1.3), human_leg_length=1.3 * m.leg_length()
+        _transform_motion(m, R, np.array([2.0, -1.0, 0.5]), 1.3),
+        human_leg_length=1.3 * m.leg_length(),
+        arm_frame=arm_frame,
     )
     for chain in CHAINS:
         np.testing.assert_allclose(moved.points[chain], base.points[chain], atol=1e-9)
+
+
+def test_a_forward_bend_keeps_hanging_arms_hanging() -> None:
+    """The corpus' forward bend (~60 deg trunk pitch, the left arm hanging; the right hand is
+    raised in the clip's standing base): in the heading frame (the default) the left hand stays
+    within 20 deg of straight below the shoulder through the bend; in the human torso frame it
+    rises with the bend (past 45 deg)."""
+    motion = load(CORPUS / "biped_forward_bend.bvh")
+    for arm_frame, hanging in (("heading", True), ("torso", False)):
+        d = retarget(motion, arm_frame=arm_frame).points["LArm"] - robot_segments("LArm").base
+        from_down = np.degrees(np.arccos(-d[:, 2] / np.linalg.norm(d, axis=1)))
+        assert (from_down.max() < 20.0) == hanging and (from_down.max() > 45.0) != hanging, arm_frame
 
 
 def _mirror_motion(m: Motion) -> Motion:
