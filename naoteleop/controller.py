@@ -43,6 +43,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao, safety, wholebody
+from naoteleop.balance.lifts import LiftMeter
 from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.filters import Flag
 from naoteleop.nao import FloatArray
@@ -120,6 +121,9 @@ class ControllerConfig:
         mirror: mirror mode of the retargeting (the robot moves like the person's mirror image).
         pinv_ratio: the ``matrix`` arms' singular-value damping ratio
             (:data:`naoteleop.ik.MATRIX_DAMPING_RATIO`; 0 = the seed's pure Moore-Penrose law).
+        balance_method: ``"capture"`` (the planned CoM shift and the capture-point safety on the
+            seed's static balance) or ``"static"`` (the seed's alone); see
+            :mod:`naoteleop.balance.balancer`.
     """
 
     solver: Solver = "dq"
@@ -135,9 +139,12 @@ class ControllerConfig:
     ease_accel_rad_s2: float = 2.0
     mirror: bool = False
     pinv_ratio: float = ik.MATRIX_DAMPING_RATIO
+    balance_method: str = "capture"
 
     def __post_init__(self) -> None:
         check_solver(self.solver)
+        if self.balance_method not in balance.METHODS:
+            raise UnknownNameError("balance method", self.balance_method, balance.METHODS)
         preset(self.preset, self.solver)
         for name in (
             "rate_hz",
@@ -229,7 +236,7 @@ class Controller:
             )
         self._wb_stepped = False  # the wb solver has stood on one foot
         self.balancer = (
-            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None)
+            balance.Balancer(self.ik_method, config.dt, gain=None, damping=None, method=config.balance_method)
             if config.balance and self.wholebody is None
             else None
         )
@@ -504,7 +511,10 @@ class Controller:
         if self.balancer is None:
             return
         tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
-        out = self.balancer.update(measured, requested, swing_offset, *(tilt or (None, None)))
+        tilt_x, tilt_y = tilt or (None, None)
+        out = self.balancer.update(
+            measured, requested, swing_offset, tilt_x, tilt_y, anticipate=self._anticipated(info)
+        )
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -512,6 +522,19 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
+
+    def _anticipated(self, info: TickInfo) -> str | None:
+        """While tracking in double support, the one-leg support the person's support detector is
+        about to confirm (its pending switch: the first sign of a lift), else None."""
+        detector = getattr(self.retargeter, "detector", None)
+        if info.mode != "track" or detector is None or detector.state != "double":
+            return None
+        if detector.pending_since is None or detector.pending_count < 1:  # no switch pending
+            return None
+        side = detector.pending_target
+        if side not in ("left", "right"):
+            return None
+        return {"left": "right", "right": "left"}[side] if self.config.mirror else side
 
     def leg_targets(self, frame: TargetFrame) -> dict[str, FloatArray]:
         """The legs' targets (torso frame [m]): the robot's standing soles moved by the person's
@@ -595,10 +618,13 @@ class Controller:
         return eased
 
     def ease_step(self) -> FloatArray:
-        """One tick toward the safe posture (for stopping). With ``wb``, the QP first puts a lifted
-        foot down and recentres the CoM; then, standing, the joints ease straight to it."""
+        """One tick toward the safe posture (for stopping). With ``wb``, every tick is a QP step
+        toward the eased posture: it first puts a lifted foot down and recentres the CoM, and it
+        keeps the CoM over the feet while the legs ease (easing the joints straight to StandInit
+        after a step made the MuJoCo NAO fall while stopping: left-leg-raise, a fall that no run
+        counted before the stop phase was watched)."""
         wb = self.wholebody
-        if wb is not None and (wb.support != "double" or wb.phase != "stand"):
+        if wb is not None:
             info = TickInfo(mode="ease", targets={}, support="double")
             self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
             return self.q.copy()
@@ -795,6 +821,8 @@ def _run(
     pacer = Pacer(realtime, dt)
     stats = {"dropped_frames": 0, "lost_ticks": 0, "eased_ticks": 0}
     watch = FallWatch()
+    lifts = LiftMeter()
+    limited_ticks = 0
     clip_ticks = 0  # ticks within the clip's span (tracked_fraction counts these only)
     lost_in_clip = 0
     next_frame = 0
@@ -862,6 +890,7 @@ def _run(
             measured = np.array([readings[n] for n in JOINT_NAMES])
             counter.add(command[None], measured[None])
             max_clearance = max(max_clearance, _foot_clearance(state, readings, info.support))
+            limited_ticks += _watch_lifts(lifts, t, controller, info, readings, fresh)
             tracking = info.mode == "track"
             body = kinematics.body_fk(readings)
             reached = {chain: body.effector(chain)[:3, 3] for chain in nao.CHAINS}
@@ -928,6 +957,7 @@ def _run(
         "imitation_error": imitation.summary(),
         "skipped_leading_frames": skipped,
         "dt": dt,
+        **_lift_metrics(lifts, controller, limited_ticks * dt),
     }
     return log
 
@@ -995,6 +1025,48 @@ class FallWatch:
         return {"fell": self.fell, **self._first}
 
 
+def _watch_lifts(
+    lifts: LiftMeter,
+    t: float,
+    controller: Controller,
+    info: TickInfo,
+    readings: Mapping[str, float],
+    fresh: SkeletonFrame | None,
+) -> bool:
+    """Feed the tick to ``lifts`` (:class:`naoteleop.balance.lifts.LiftMeter`: the person's
+    ankles from the freshest skeleton frame, world z over their leg length); True if the balance
+    limited something this tick (a delayed shift, a refused foot held down)."""
+    detector = getattr(controller.retargeter, "detector", None)
+    if fresh is not None and detector is not None:
+        left, right = fresh.joints.get("left_foot"), fresh.joints.get("right_foot")
+        if (
+            left is not None
+            and right is not None
+            and fresh.is_valid("left_foot")
+            and fresh.is_valid("right_foot")
+        ):
+            dz = float(left[2] - right[2]) / detector.leg_length
+            if math.isfinite(dz):
+                lifts.person_dz = (-dz, dz) if controller.config.mirror else (dz, -dz)
+    frame = controller.frame
+    if frame is not None and info.mode == "track":
+        lifts.add(t, frame.support, lifts.person_dz, lambda side: balance.sole_clearances(readings, side))
+    balancer = controller.balancer
+    return balancer is not None and balancer.limiting
+
+
+def _lift_metrics(lifts: LiftMeter, controller: Controller, limited_s: float) -> dict[str, Any]:
+    """``lift_latency_s`` (per one-leg period of the person, None = no lift), ``refused_lifts``
+    (those periods without a lift plus the lifts the balance aborted) and ``limited_s``."""
+    latencies = lifts.latencies()
+    aborted = controller.balancer.refused_lifts if controller.balancer is not None else 0
+    return {
+        "lift_latency_s": latencies,
+        "refused_lifts": sum(x is None for x in latencies) + aborted,
+        "limited_s": limited_s,
+    }
+
+
 def _foot_clearance(state: RobotState, angles: Mapping[str, float], support: str) -> float:
     """Height of the higher sole above the floor [m]: the simulator's reading where there is one,
     else from FK with the supporting sole flat on the floor (the left one in double support)."""
@@ -1013,7 +1085,8 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
         "feed_forward",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
-        "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames",
+        "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames", "lift_latency_s",
+        "refused_lifts", "limited_s",
     )  # fmt: skip
     return report.compute_metrics(log, **{k: log.meta[k] for k in keys if k in log.meta})
 
