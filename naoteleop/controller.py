@@ -253,6 +253,7 @@ class Controller:
         )
         self.reach_velocity = {c: np.zeros(len(q)) for c, q in self.reach_q.items()}
         self.reach_limited = False
+        self.arm_scale = 1.0  # the capture-point safety's factor on this tick's arm steps
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
         self.raw_points: dict[str, FloatArray] = {}
@@ -522,6 +523,11 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
+        self.arm_scale = arm_speed_scale(out.capture_margin_m, self.balancer.tilt_deviation())
+        if self.arm_scale < 1.0:  # the capture point nears the polygon's edge: slow the arms
+            for chain in ARM_CHAINS:
+                idx = self.slices[chain]
+                desired[idx] = self.q[idx] + self.arm_scale * (desired[idx] - self.q[idx])
 
     def _anticipated(self, info: TickInfo) -> str | None:
         """While tracking in double support, the one-leg support the person's support detector is
@@ -1025,6 +1031,31 @@ class FallWatch:
         return {"fell": self.fell, **self._first}
 
 
+ARM_SLOW_MARGIN_M = (0.01, 0.03)
+"""The capture-point safety slows the arms (``"capture"`` balance): full speed while the capture
+point is more than 30 mm inside the support polygon, linearly slower to 20 % at 10 mm (arms
+swung at human speed rocked the MuJoCo NAO over its toes while the static CoM margin was still
+positive)."""
+
+
+ARM_SLOW_TILT_RAD = (0.035, 0.14)
+"""... and full speed while the torso's tilt is within 2 degrees of the balance's reset one,
+linearly slower to 20 % at 8 degrees (the robot rocking over its toes or heels)."""
+
+
+def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:
+    """The factor (0.2 .. 1) on the arms' step for a capture-point margin [m] and a torso tilt
+    deviation [rad] (NaN: no limit from it)."""
+    scale = 1.0
+    if math.isfinite(capture_margin_m):
+        low, high = ARM_SLOW_MARGIN_M
+        scale = min(scale, 0.2 + 0.8 * (capture_margin_m - low) / (high - low))
+    if math.isfinite(tilt_deviation_rad):
+        small, large = ARM_SLOW_TILT_RAD
+        scale = min(scale, 1.0 - 0.8 * (tilt_deviation_rad - small) / (large - small))
+    return min(max(scale, 0.2), 1.0)
+
+
 def _watch_lifts(
     lifts: LiftMeter,
     t: float,
@@ -1052,7 +1083,7 @@ def _watch_lifts(
     if frame is not None and info.mode == "track":
         lifts.add(t, frame.support, lifts.person_dz, lambda side: balance.sole_clearances(readings, side))
     balancer = controller.balancer
-    return balancer is not None and balancer.limiting
+    return controller.arm_scale < 1.0 or (balancer is not None and balancer.limiting)
 
 
 def _lift_metrics(lifts: LiftMeter, controller: Controller, limited_s: float) -> dict[str, Any]:
