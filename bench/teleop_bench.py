@@ -43,6 +43,7 @@ import numpy as np
 from naoteleop import balance, controller, ik, nao, sources, wholebody
 from naoteleop.retarget import Retargeter
 from naoteleop.robots.kinematic import KinematicRobot
+from naoteleop.runlog import RunLog
 from naoteleop.skeleton import Motion
 
 REPO = Path(__file__).resolve().parents[1]
@@ -93,7 +94,7 @@ def motions(quick: bool) -> dict[str, Motion]:
 # --- ours ------------------------------------------------------------------------------------
 
 
-def run_once(motion: Motion, solver: str) -> tuple[controller.RunLog, float]:
+def run_once(motion: Motion, solver: str) -> tuple[RunLog, float]:
     """One ``controller.run`` on a fresh kinematic NAO; the log and the call's wall time [s]."""
     robot = KinematicRobot()
     t0 = time.perf_counter()
@@ -285,7 +286,7 @@ class PeerProcess:
         self._folder.cleanup()
 
 
-def peer_task(log: controller.RunLog) -> dict[str, Any]:
+def peer_task(log: RunLog) -> dict[str, Any]:
     """The peer's task: StandInit, the controller's own arm goals of ``log`` (torso frame)."""
     targets = {}
     for chain in ("LArm", "RArm"):

@@ -246,7 +246,7 @@ def test_solver_choices_agree() -> None:
 
     assert set(cli.SOLVERS) == set(controller.SOLVERS)
     assert "wb" in cli.DEMO_SOLVERS
-    with pytest.raises(controller.UnknownNameError, match="wb"):
+    with pytest.raises(UnknownNameError, match="wb"):
         controller.ControllerConfig(solver="qp")
 
 

@@ -31,8 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from naoteleop import balance, ik, kinematics, nao
-from naoteleop.controller import ARM_CHAINS, JOINT_NAMES, Controller, ControllerConfig, RunOptions, TickInfo
-from naoteleop.controller import _stop_safely as stop_safely
+from naoteleop.controller import (
+    ARM_CHAINS,
+    JOINT_NAMES,
+    Controller,
+    ControllerConfig,
+    RunOptions,
+    TickInfo,
+    stop_safely,
+)
 from naoteleop.errors import InvalidInputError
 from naoteleop.nao import FloatArray
 from naoteleop.retarget import Retargeter, TargetFrame
