@@ -2,7 +2,7 @@
 
 * ``"matrix"``: homogeneous-matrix FK, geometric translation Jacobian, Moore-Penrose
   pseudo-inverse (seed eq. 2.29; what NAOqi's ALMath does), its singular values damped relative
-  to the largest (:data:`MATRIX_DAMPING_RATIO`, 1 %: smooth near singularities; 0 = the pure law).
+  to the largest (:data:`MATRIX_DAMPING_RATIO`, 5 %: smooth near singularities; 0 = the pure law).
 * ``"dq"``: the seed's Algorithm 1: translation error from DQRobotics dual quaternions
   (t = 2 D(x) P(x)^*), DQRobotics' translation Jacobian, damped pseudo-inverse
   ``J^T (J J^T + k^2 I)^-1`` with damping ``k``.
@@ -191,12 +191,15 @@ def _damped_pinv_times(
     return np.asarray(np.array(w) @ J)
 
 
-MATRIX_DAMPING_RATIO = 1e-2
+MATRIX_DAMPING_RATIO = 5e-2
 """The ``"matrix"`` law's regularisation: each singular value s of J is inverted as
 ``s / (s^2 + (r s_max)^2)`` with this ratio ``r`` (a damping relative to J's largest singular
 value ``s_max``), not ``1 / s``. That is the Moore-Penrose inverse within 1 % for s > 10 r s_max
 (the relative difference is ``1 / (1 + (s / (r s_max))^2)``), and near a singularity it goes
-smoothly to 0 (at most ``1 / (2 r s_max)``) instead of growing without bound. Before, singular
+smoothly to 0 (at most ``1 / (2 r s_max)``) instead of growing without bound. 5 %: about the
+dq law's k = 0.01 m against an arm's s_max of 0.2 m; with 1 % the matrix arm chattered between
+two postures near a singularity on CMU 131_01 (2 rad steps clipped by the safety layer, right
+arm RMS 103 mm against the reference, 38 mm with 5 %). Before, singular
 values below 1 % of the largest were dropped (numpy's ``rcond = 1e-2``): the 100 Hz step jumped
 (from 1/s = 100 / s_max to 0) when one crossed 1 %. ``0`` selects the seed's pure Moore-Penrose
 inverse (``numpy.linalg.pinv``: only numerical zeros dropped)."""

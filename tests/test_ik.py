@@ -212,10 +212,10 @@ def test_matrix_law_is_continuous_where_a_singular_value_crosses_one_percent() -
     truncated = np.linalg.norm(np.linalg.pinv(above, rcond=1e-2) @ v - np.linalg.pinv(below, rcond=1e-2) @ v)
     assert truncated > 100.0 * jump  # the old law jumped; this one does not
     assert jump < 0.02 * np.linalg.norm(ik._moore_penrose_times(above, v))
-    regular = jacobian(0.05)
-    pure_regular = np.linalg.pinv(regular) @ v  # s_min = 25 r s_max: within 1 / (1 + 25^2)
+    regular = U @ np.diag([0.2, 0.19, 0.18]) @ V[:3]  # s_min = 18 r s_max: within 1 / (1 + 18^2)
+    pure_regular = np.linalg.pinv(regular) @ v
     difference = np.linalg.norm(ik._moore_penrose_times(regular, v) - pure_regular)
-    assert difference < 2e-3 * np.linalg.norm(pure_regular)
+    assert ik.MATRIX_DAMPING_RATIO <= 0.05 and difference < 4e-3 * np.linalg.norm(pure_regular)
     np.testing.assert_allclose(ik._moore_penrose_times(above, v, 0.0), np.linalg.pinv(above) @ v)
     q = ik.default_start("LArm")
     pure = ik.step("LArm", q, [0.1, 0.2, 0.0], "matrix", pinv_ratio=0.0)
