@@ -40,6 +40,11 @@ right limbs, reflected in y, so the robot moves like the person's mirror image.
 The batch :func:`retarget` and the streaming :class:`Retargeter` give the same results; the batch
 path vectorises everything but the sequential filter, guard (only when needed) and support
 state machine.
+
+This module is over 500 lines (issue 13's rule) because both paths share the geometry, support and
+reach helpers beside them, and keeping them in one place keeps the two paths' results equal (a test
+checks it); the next split is the support detection (:class:`SupportDetector`,
+:func:`foot_offsets`) into a module of its own.
 """
 
 from __future__ import annotations
