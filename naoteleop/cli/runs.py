@@ -100,16 +100,13 @@ def live_view(args: argparse.Namespace, label: str) -> LiveView | None:
         return None
     live = getattr(args, "live_view", None)
     if live is None:
-        from naoteleop import view
-        from naoteleop.view.server import LiveView
+        from naoteleop.view.server import serve_live
 
-        host, port = view.parse_address(spec)
-        live = LiveView(host, port, label=label)
-        args.live_view = live
-        where = "" if view.is_loopback(host) else " (reachable from other machines)"
+        note = ""
         if not getattr(args, "realtime", False) and getattr(args, "backend", "") != "naoqi":
-            where += " (not --realtime: the simulation runs as fast as it can)"
-        print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
+            note = " (not --realtime: the simulation runs as fast as it can)"
+        live = serve_live(spec, label, note)
+        args.live_view = live
     return live
 
 

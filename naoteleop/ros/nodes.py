@@ -441,14 +441,9 @@ def _live_view(spec: str) -> Any:
     """The :class:`naoteleop.view.server.LiveView` that ``_view:=[HOST:]PORT`` asks for, or None."""
     if not spec:
         return None
-    from naoteleop import view
-    from naoteleop.view.server import LiveView
+    from naoteleop.view.server import serve_live
 
-    host, port = view.parse_address(spec)
-    live = LiveView(host, port, label="nao_controller")
-    where = "" if view.is_loopback(host) else " (reachable from other machines)"
-    print(f"view: {live.url}{where}", file=sys.stderr, flush=True)
-    return live
+    return serve_live(spec, "nao_controller")
 
 
 def _marker(marker_type: Any, stamp: Any, frame_id: str, ident: int, kind: int, rgb: Sequence[float]) -> Any:

@@ -19,6 +19,7 @@ import math
 import multiprocessing
 import os
 import queue
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -224,6 +225,18 @@ class LiveView:
         for mailbox in (self._inbox, self._outbox):
             mailbox.close()
             mailbox.join_thread()
+
+
+def serve_live(spec: str, label: str, note: str = "") -> LiveView:
+    """The :class:`LiveView` that ``--view [HOST:]PORT`` (``spec``) asks for; its address goes to
+    stderr, with where it can be reached from and ``note``."""
+    from naoteleop.view import is_loopback, parse_address
+
+    host, port = parse_address(spec)
+    live = LiveView(host, port, label=label)
+    where = "" if is_loopback(host) else " (reachable from other machines)"
+    print(f"view: {live.url}{where}{note}", file=sys.stderr, flush=True)
+    return live
 
 
 class Player:
