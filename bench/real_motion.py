@@ -18,7 +18,8 @@ then each backend x solver runs :func:`controller.run` and we report:
   point of the tick's frame| over the tracking ticks (the reference on every ``--ref-stride``-th
   frame, default 3), RMS and max of both arms (``ref``), the
   controller's own tracking error (against its targets) and the ``imitation_error`` (raw targets);
-* ``jumps``: ticks where an arm's target moved more than 30 mm while the raw target moved less;
+* ``jumps``: frames where an arm's target moved more than 30 mm while the raw target moved less
+  (:func:`frame_jumps`);
 * ``interventions`` (samples the safety layer changed) and the run's wall time.
 
 Solvers: ``controller.SOLVERS`` when the controller exposes it (a whole-body ``wb`` included;
@@ -98,6 +99,21 @@ def robot_lift_latencies(log: Any, lifts: list[tuple[float, float, str]]) -> lis
     return out
 
 
+def frame_jumps(tick_targets: np.ndarray, raw: np.ndarray, frame_of_tick: np.ndarray) -> int:
+    """Frames where an arm's target moved more than :data:`JUMP_M` from the previous frame's while
+    the raw target moved less (the Done-when's measure, per frame). A frame's target is the
+    tick's target at the first tracking tick of that frame (carried forward by its velocity for
+    less than a tick); a frame without a tracking tick is skipped. (Counting per tick instead
+    counted a punch at 3.5 m/s as jumps: its target moves 35 mm a tick between two frames, while
+    the frame-held raw target moves 0 mm.)"""
+    tracking = np.all(np.isfinite(tick_targets), axis=1)
+    first = np.nonzero(tracking & np.r_[True, frame_of_tick[1:] != frame_of_tick[:-1]])[0]
+    frames = frame_of_tick[first]
+    step = np.linalg.norm(np.diff(tick_targets[first], axis=0), axis=1)
+    raw_step = np.linalg.norm(raw[frames[1:]] - raw[frames[:-1]], axis=1)
+    return int(np.sum((step > JUMP_M) & (raw_step < JUMP_M)))
+
+
 def run_clip(
     clip: dict[str, Any], backends: list[str], solvers: list[str], ref_stride: int = 1
 ) -> list[dict[str, Any]]:
@@ -137,9 +153,7 @@ def run_clip(
                 err_ref.append(e)
                 own_e = np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking]
                 own.append(own_e)
-                step = np.linalg.norm(np.diff(log.targets[c], axis=0), axis=1)
-                raw_step = np.linalg.norm(np.diff(targets.points[c][fi], axis=0), axis=1)
-                jumps += int(np.sum((step > JUMP_M) & (raw_step < JUMP_M)))
+                jumps += frame_jumps(log.targets[c], targets.points[c], fi)
             e_all = np.concatenate(err_ref) if err_ref else np.zeros(0)
             own_all = np.concatenate(own)
             imitation = metrics.get("imitation_error") or {}

@@ -79,13 +79,15 @@ def closest_from(
     iterations: int = 15,
     tolerance_m: float = 1e-5,
     max_step_rad: float = 0.5,
+    bounds: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, float]:
     """(q (n,), position (3,), distance [m]) of a local minimum of |p(q) - target| within the
-    joint limits, from ``q0``: projected Levenberg-Marquardt (joints at a limit that the gradient
-    pushes past it are held; steps are capped at ``max_step_rad`` on any joint, clipped into the
-    limits and kept only if they bring the effector closer; the damping grows on a rejected step
-    and shrinks on an accepted one)."""
-    lower, upper = nao.limits(chain)
+    joint limits (or within ``bounds`` = (lower (n,), upper (n,)) [rad], a box inside them), from
+    ``q0``: projected Levenberg-Marquardt (joints at a bound that the gradient pushes past it are
+    held; steps are capped at ``max_step_rad`` on any joint, clipped into the bounds and kept
+    only if they bring the effector closer; the damping grows on a rejected step and shrinks on
+    an accepted one)."""
+    lower, upper = nao.limits(chain) if bounds is None else bounds
     q = np.clip(np.asarray(q0, dtype=float), lower, upper)
     p, J = position_jacobian(chain, q)
     r = p - target

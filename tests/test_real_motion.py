@@ -165,3 +165,45 @@ def test_controller_arm_targets_match_the_independent_reference() -> None:
             assert not np.any((step > 0.03) & (raw_step < 0.03)), (clip, c, step[raw_step < 0.03].max())
     assert all_frames > 600
     assert good_frames >= 0.99 * all_frames, (good_frames, all_frames)
+
+
+def _arm_errors_against_reference(
+    motion: Motion, config: controller.ControllerConfig
+) -> tuple[float, np.ndarray]:
+    """(the right arm's largest error [m] against the independent reference over the tracking
+    ticks, the (N, 5) right-arm commands [rad]) of ``motion`` run on the kinematic backend."""
+    from naoteleop import retarget
+
+    log = controller.run(motion, make_robot("kinematic"), config)
+    assert log.stride == 1
+    raw = retarget.retarget(motion).points["RArm"]
+    frame_times = np.asarray(motion.times) - float(motion.times[0])
+    frame = np.clip(np.searchsorted(frame_times, log.times + 1e-9, side="right") - 1, 0, len(raw) - 1)
+    tracking = np.all(np.isfinite(log.targets["RArm"]), axis=1)
+    reference = _reference("RArm", raw)[frame]
+    error = np.linalg.norm(log.reached["RArm"] - reference, axis=1)[tracking]
+    arm = [
+        log.joint_names.index(n)
+        for n in ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
+    ]
+    return float(error.max()), log.commanded[:, arm]
+
+
+def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
+    """CMU 131_03 at 1.2-2.6 s: the right arm, fully bent in the corner of its ShoulderPitch,
+    ShoulderRoll and ElbowRoll limits, is asked to reach up and out within 0.15 s. Against the
+    independent reference, the seed's law alone (``catch_up_m=0``) falls more than 180 mm behind;
+    with the catch-up step (the default) the arm stays within 130 mm (the balance slows the arms
+    in this hop: without it, 59 mm), and every command step is within the URDF's velocity
+    limits."""
+    import urdf_reference as urdf
+
+    motion = _excerpt("cmu_131_03", 1.2, 2.6)
+    law_alone, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(catch_up_m=0.0))
+    caught_up, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
+    assert law_alone > 0.18, law_alone
+    assert caught_up < 0.13, caught_up
+    joints, _ = urdf.load()
+    names = ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
+    speed = np.array([joints[n].velocity for n in names])  # [rad/s]
+    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)

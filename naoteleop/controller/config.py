@@ -99,6 +99,9 @@ class ControllerConfig:
         balance_method: ``"capture"`` (the planned CoM shift and the capture-point safety on the
             seed's static balance) or ``"static"`` (the seed's alone); see
             :mod:`naoteleop.balance.balancer`.
+        catch_up_m: an arm farther than this [m] from its goal takes the step that its speed
+            limits allow closest to the goal instead of the law's (``dq``/``matrix``;
+            :meth:`Controller.catch_up`); 0 = the seed's law alone.
     """
 
     solver: Solver = "dq"
@@ -115,6 +118,7 @@ class ControllerConfig:
     mirror: bool = False
     pinv_ratio: float = ik.MATRIX_DAMPING_RATIO
     balance_method: str = "capture"
+    catch_up_m: float = 0.03
 
     def __post_init__(self) -> None:
         check_solver(self.solver)
@@ -133,6 +137,8 @@ class ControllerConfig:
                 raise InvalidInputError(f"controller option {name} must be > 0, got {value}")
         if self.velocity_fraction > 1.0:
             raise InvalidInputError(f"velocity_fraction must be <= 1, got {self.velocity_fraction}")
+        if not (math.isfinite(self.catch_up_m) and self.catch_up_m >= 0):
+            raise InvalidInputError(f"controller option catch_up_m must be >= 0 [m], got {self.catch_up_m}")
         if not (math.isfinite(self.pinv_ratio) and self.pinv_ratio >= 0):
             raise InvalidInputError(f"controller option pinv_ratio must be >= 0, got {self.pinv_ratio}")
         for name in ("gain", "damping"):

@@ -433,23 +433,37 @@ def stop_safely(
                 if done:
                     return None
         hold_legs = controller.stepped and robot.can_fall
-        for _ in range(budget):
-            if not hold_legs:
-                if controller.at_safe_posture():
-                    break
-                command = controller.ease_step()
-            else:  # the balance (or wb's QP) keeps the legs under the CoM; the rest eases
-                if controller.at_safe_posture(legs=False) and controller.balance_phase == "stand":
+        if robot.can_fall and controller.balance_phase is not None:
+            # the balance (or wb's QP) keeps the legs under the CoM while the rest eases, and
+            # until a rocking torso has settled
+            for _ in range(budget):
+                settled = not (controller.tilt_deviation_rad() > STOP_SETTLED_TILT_RAD)
+                if controller.at_safe_posture(legs=False) and controller.balance_phase == "stand" and settled:
                     break
                 command, _ = controller.move_toward(controller.safe, state)
-            state, done = step(command, state)
-            if done:
-                break
+                state, done = step(command, state)
+                if done:
+                    return None
+        if not hold_legs:
+            for _ in range(budget):
+                if controller.at_safe_posture():
+                    break
+                state, done = step(controller.ease_step(), state)
+                if done:
+                    break
     except BackendError as exc:
         return exc  # the connection is gone: the backend's own close() handles the robot
     finally:
         robot.close()
     return None
+
+
+STOP_SETTLED_TILT_RAD = 0.02
+
+
+"""The stop eases the legs to StandInit once the torso's tilt is within this [rad] of the
+balance's reset one (easing them while the MuJoCo NAO still rocked 6 degrees after a clip of
+jumps at 2x speed made it fall)."""
 
 
 def _named(command: FloatArray) -> dict[str, float]:

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao, safety, wholebody
+from naoteleop import balance, ik, kinematics, nao, reach, safety, wholebody
 from naoteleop.controller.config import (
     ARM_CHAINS,
     JOINT_NAMES,
@@ -81,6 +81,7 @@ class Controller:
         )
         self.reach_velocity = {c: np.zeros(len(q)) for c, q in self.reach_q.items()}
         self.reach_limited = False
+        self.command_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last command
         self.arm_scale = 1.0  # the capture-point safety's factor on this tick's arm steps
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
@@ -281,6 +282,7 @@ class Controller:
             chain, q, goal, self.ik_method, gain=self.gain, damping=self.damping, dt=cfg.dt,
             target_velocity=velocity if cfg.feed_forward else None, pinv_ratio=cfg.pinv_ratio,
         )  # fmt: skip
+        step = self.catch_up(chain, q, goal, step)
         gap = self.reach.gap.get(chain, 0.0)
         if gap <= REACH_PULL_GAP_M:
             return step
@@ -295,6 +297,35 @@ class Controller:
         q_goal = self.reach_q[chain] + q_velocity * ahead_s
         pulled = q + cfg.dt * (q_velocity + self.gain * (q_goal - q))
         return np.asarray(np.clip((1.0 - w) * step + w * pulled, self.lower[idx], self.upper[idx]))
+
+    def catch_up(self, chain: str, q: FloatArray, goal: FloatArray, step: FloatArray) -> FloatArray:
+        """(n,) ``step`` [rad] (the control law's next angles from ``q``), or, when the arm is more
+        than ``config.catch_up_m`` from ``goal`` (3,) [m] and the capture-point safety is not
+        slowing the arms much (:attr:`arm_scale` at least :data:`CATCH_UP_MIN_SCALE`), the
+        posture within one tick's joint travel (the safety layer's speed limits) of ``q`` that
+        is closest to ``goal``, searched from the law's step (:func:`naoteleop.reach.closest_from`
+        in that box: never farther than the law's step, clipped into the box, would be).
+
+        Far from the goal the seed's laws, linear in the error, lose the motion that the speed
+        limits allow: their step points past the joint limits or the speed limits, and the clip
+        keeps what is left of each joint's step, not the best motion. (A fully bent arm in the
+        corner of its ShoulderPitch, ShoulderRoll and ElbowRoll limits, asked to reach up and
+        out, CMU 131_03: the clipped law moved the hand 2 cm in 0.15 s while the target moved
+        25 cm, 219 mm behind; a follower taking the best step the speed limits allow stays
+        within 44 mm, ``bench/arm_speed_bound.py``.) Near the goal the law is as the seed has
+        it. The capture-point safety's slowing applies to the step as to the law's."""
+        threshold = self.config.catch_up_m
+        if threshold <= 0.0 or self.arm_scale < CATCH_UP_MIN_SCALE:
+            return step
+        if float(np.linalg.norm(kinematics.fk_matrix(chain, q)[:3, 3] - goal)) <= threshold:
+            return step
+        idx = self.slices[chain]
+        travel = self.safety.max_step[idx]
+        low = np.maximum(self.lower[idx], q - travel)
+        high = np.maximum(np.minimum(self.upper[idx], q + travel), low)
+        start = np.clip(step, low, high)
+        best, _, _ = reach.closest_from(chain, goal, start, CATCH_UP_ITERATIONS, bounds=(low, high))
+        return np.asarray(best)
 
     def _whole_body(
         self,
@@ -394,7 +425,9 @@ class Controller:
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
-        return self.safety.clip(desired, self.q)
+        safe = self.safety.clip(desired, self.q)
+        self.command_velocity = (safe - self.q) / self.config.dt
+        return safe
 
     @property
     def interventions(self) -> int:
@@ -472,6 +505,11 @@ class Controller:
             return self._wb_stepped
         return self.balancer is not None and self.balancer.stepped
 
+    def tilt_deviation_rad(self) -> float:
+        """The balance's torso tilt deviation from its reset [rad] (NaN: not measured, no balance,
+        or the ``wb`` solver)."""
+        return math.nan if self.balancer is None else float(self.balancer.tilt_deviation())
+
     @property
     def balance_phase(self) -> str | None:
         """The balance's phase (``"stand"``, ``"shift"``, ...), or None without a balance."""
@@ -489,6 +527,20 @@ class Controller:
 
 
 NAN3 = np.full(3, np.nan)
+
+
+CATCH_UP_ITERATIONS = 8
+
+
+"""Iterations of :meth:`Controller.catch_up`'s search (projected Levenberg-Marquardt)."""
+
+
+CATCH_UP_MIN_SCALE = 0.5
+
+
+"""... and only while the capture-point safety lets the arms move at least this fraction of their
+step (:func:`arm_speed_scale`): catching up at full speed in single support or while the NAO
+rocks made the MuJoCo NAO fall (mixamo_01_01_fast at 6.3 s); from 0.5 up it stood."""
 
 
 MAX_LEAD_S = 0.5
