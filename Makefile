@@ -57,10 +57,11 @@ lint: install
 	$(VENV)/bin/mypy
 
 # The headless-browser tests run first, in a pytest process of their own (software WebGL wants
-# the cores to itself more than the rest of the suite does).
+# the cores to itself more than the rest of the suite does); then the rest in two pytest-xdist
+# workers, one test file to a worker at a time (a module's fixtures are built once).
 test: lint
 	$(PY) -m pytest tests/test_view_browser.py
-	$(PY) -m pytest tests --ignore=tests/test_view_browser.py
+	$(PY) -m pytest -n 2 --dist loadfile tests --ignore=tests/test_view_browser.py
 
 bench: install
 	$(PY) bench/run.py
@@ -70,7 +71,7 @@ bench: install
 # then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
 # Add a script here as `name.py` (run with --write); `make render` only copies the tables.
 BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
-  hostile_files.py teleop_bench.py wb_bench.py real_motion.py view_bench.py \
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py arm_speed_bound.py view_bench.py \
   camera_scale.py camera_filter.py camera_latency.py
 figures: install
 	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done
