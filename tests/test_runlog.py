@@ -168,18 +168,21 @@ def _looped(base: Motion, laps: int) -> Motion:
 def test_memory_held_during_a_run_does_not_grow_with_its_ticks(tmp_path: Path) -> None:
     """Bounded memory (issue 14): the Python allocations a run still holds after N ticks and after
     4N ticks (tracemalloc, after a collection) differ by less than a bound that a few bytes kept
-    per tick would exceed (16 B a tick, the tick times once kept for the exact median, give 48 kB
-    here; the run log's chunks and decimated copy are allocated at the start)."""
-    n = 1000
+    per tick would exceed (16 B a tick, the tick times once kept for the exact median, give 29 kB
+    here; the run log's chunks and decimated copy are allocated at the start). Tracing stops at
+    4N (every traced tick is some 30 times slower); the rest of the clip runs untraced."""
+    n = 600
     held: dict[int, int] = {}
 
     def on_tick(event: controller.TickEvent) -> None:
         k = round(event.t / 0.01)
-        if k in (n, 4 * n):
+        if k in (n, 4 * n) and tracemalloc.is_tracing():
             gc.collect()
             held[k] = tracemalloc.get_traced_memory()[0]
+        if k == 4 * n:
+            tracemalloc.stop()
 
-    motion = _looped(sources.synthetic("left-leg-raise"), 6)  # 48 s: more than 4N ticks of 10 ms
+    motion = _looped(sources.synthetic("left-leg-raise"), 4)  # 32 s: more than 4N ticks of 10 ms
     options = controller.RunOptions(log_dir=tmp_path / "ts", tail_s=0.0, on_tick=on_tick)
     tracemalloc.start()
     try:
@@ -187,6 +190,7 @@ def test_memory_held_during_a_run_does_not_grow_with_its_ticks(tmp_path: Path) -
     finally:
         tracemalloc.stop()
     assert log.summary is not None and log.summary["frames"] > 4 * n
+    assert set(held) == {n, 4 * n}, held
     growth = held[4 * n] - held[n]
     per_tick = growth / (3 * n)
     assert growth < 16_000, (
