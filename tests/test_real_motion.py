@@ -193,7 +193,7 @@ def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     """CMU 131_03 at 1.2-2.6 s: the right arm, fully bent in the corner of its ShoulderPitch,
     ShoulderRoll and ElbowRoll limits, is asked to reach up and out within 0.15 s. Against the
     independent reference, the seed's law alone (``catch_up_m=0``) falls more than 180 mm behind;
-    with the catch-up step (the default) the arm stays within 130 mm (the balance slows the arms
+    with the catch-up step (the default) the arm stays within 110 mm (the balance slows the arms
     in this hop: without it, 59 mm), and every command step is within the URDF's velocity
     limits."""
     import urdf_reference as urdf
@@ -202,7 +202,7 @@ def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     law_alone, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(catch_up_m=0.0))
     caught_up, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
     assert law_alone > 0.18, law_alone
-    assert caught_up < 0.13, caught_up
+    assert caught_up < 0.11, caught_up
     joints, _ = urdf.load()
     names = ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
     speed = np.array([joints[n].velocity for n in names])  # [rad/s]

@@ -535,12 +535,12 @@ CATCH_UP_ITERATIONS = 8
 """Iterations of :meth:`Controller.catch_up`'s search (projected Levenberg-Marquardt)."""
 
 
-CATCH_UP_MIN_SCALE = 0.5
+CATCH_UP_MIN_SCALE = 0.3
 
 
 """... and only while the capture-point safety lets the arms move at least this fraction of their
-step (:func:`arm_speed_scale`): catching up at full speed in single support or while the NAO
-rocks made the MuJoCo NAO fall (mixamo_01_01_fast at 6.3 s); from 0.5 up it stood."""
+step (:func:`arm_speed_scale`): catching up whatever the slowing (its floor is 0.2) made the
+MuJoCo NAO fall on mixamo_01_01_fast (at 6.3 s, while tracking); from 0.3 up it stood."""
 
 
 MAX_LEAD_S = 0.5
