@@ -60,15 +60,6 @@ def speed_limits(chain: str) -> np.ndarray:
     return np.array([joints[n].velocity for n in ref.arm_path(chain).names])
 
 
-def _jacobian(chain: str, q: np.ndarray) -> np.ndarray:
-    """(3, 5) central-difference Jacobian of the URDF gripper position."""
-    import reach_reference as ref
-
-    h = 1e-6
-    x = ref.gripper_positions(chain, np.vstack([q + h * np.eye(5), q - h * np.eye(5)]))
-    return np.asarray((x[:5] - x[5:]).T / (2 * h))
-
-
 def greedy(chain: str, goals: np.ndarray, q0: np.ndarray, step: np.ndarray) -> np.ndarray:
     """(K, 5) postures: each within ``step`` (5,) [rad] of the last, closest to its goal (K, 3)."""
     import reach_reference as ref
@@ -82,7 +73,7 @@ def greedy(chain: str, goals: np.ndarray, q0: np.ndarray, step: np.ndarray) -> n
         hi = np.maximum(np.minimum(path.upper, q + step), lo + 1e-12)
         res = least_squares(
             lambda x, g=goal: ref.gripper_positions(chain, x)[0] - g, np.clip(q, lo, hi),
-            jac=lambda x: _jacobian(chain, x), bounds=(lo, hi), max_nfev=20, xtol=1e-9, ftol=1e-9,
+            jac=lambda x: ref.gripper_jacobian(chain, x), bounds=(lo, hi), max_nfev=20, xtol=1e-9, ftol=1e-9,
         )  # fmt: skip
         q = res.x
         out[k] = q
@@ -97,8 +88,8 @@ def posture_of(chain: str, point: np.ndarray, near: np.ndarray) -> np.ndarray:
     path = ref.arm_path(chain)
     x0 = np.clip(near, path.lower + 1e-9, path.upper - 1e-9)
     res = least_squares(
-        lambda x: ref.gripper_positions(chain, x)[0] - point, x0, jac=lambda x: _jacobian(chain, x),
-        bounds=(path.lower, path.upper), max_nfev=60,
+        lambda x: ref.gripper_positions(chain, x)[0] - point, x0,
+        jac=lambda x: ref.gripper_jacobian(chain, x), bounds=(path.lower, path.upper), max_nfev=60,
     )  # fmt: skip
     return np.asarray(res.x)
 
@@ -131,7 +122,7 @@ def clairvoyant(chain: str, goals: np.ndarray, starts: list[np.ndarray], step: n
         Q, e = x[:n].reshape(K, 5), errors(x)
         J = np.zeros((K, n + 1))
         for k in range(K):
-            J[k, 5 * k : 5 * k + 5] = -2.0 * e[k] @ _jacobian(chain, Q[k])
+            J[k, 5 * k : 5 * k + 5] = -2.0 * e[k] @ ref.gripper_jacobian(chain, Q[k])
         J[:, n] = 2.0 * x[n]
         return J
 

@@ -75,6 +75,14 @@ def gripper_positions(chain: str, q: np.ndarray) -> np.ndarray:
     return t + R @ p.tip
 
 
+def gripper_jacobian(chain: str, q: np.ndarray) -> np.ndarray:
+    """(3, 5) the gripper position's Jacobian at (5,) arm angles: central differences (h = 1e-6
+    rad) in one batched FK call."""
+    h = 1e-6
+    x = gripper_positions(chain, np.vstack([q + h * np.eye(5), q - h * np.eye(5)]))
+    return np.asarray((x[:5] - x[5:]).T / (2 * h))
+
+
 @cache
 def grid(chain: str) -> tuple[np.ndarray, np.ndarray]:
     """(M, 5) grid postures and their (M, 3) gripper positions."""
@@ -101,17 +109,12 @@ def closest_reachable(chain: str, target: np.ndarray) -> np.ndarray:
             break
     best, best_d = x_grid[order[0]], float(np.sqrt(d[order[0]]))
 
-    def jac(q: np.ndarray) -> np.ndarray:  # central differences in one batched FK call
-        h = 1e-6
-        steps = np.vstack([q + h * np.eye(5), q - h * np.eye(5)])
-        x = gripper_positions(chain, steps)
-        return np.asarray((x[:5] - x[5:]).T / (2 * h))
-
     for q0 in starts:
         if best_d < 1e-5:  # reached (within 0.01 mm): nothing is closer
             break
         res = least_squares(
-            lambda q: gripper_positions(chain, q)[0] - target, q0, jac=jac, bounds=(p.lower, p.upper),
+            lambda q: gripper_positions(chain, q)[0] - target, q0, jac=lambda q: gripper_jacobian(chain, q),
+            bounds=(p.lower, p.upper),
             xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=40,
         )  # fmt: skip
         x = gripper_positions(chain, res.x)[0]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from naoteleop import cli, controller, ik
+from naoteleop import cli, controller, ik, nao
 from naoteleop.reach import ArmReach
 from naoteleop.retarget import Retargeter
 from naoteleop.robots.base import make_robot
@@ -182,10 +182,7 @@ def _arm_errors_against_reference(
     tracking = np.all(np.isfinite(log.targets["RArm"]), axis=1)
     reference = _reference("RArm", raw)[frame]
     error = np.linalg.norm(log.reached["RArm"] - reference, axis=1)[tracking]
-    arm = [
-        log.joint_names.index(n)
-        for n in ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
-    ]
+    arm = [log.joint_names.index(n) for n in nao.joint_names("RArm")]
     return float(error.max()), log.commanded[:, arm]
 
 
@@ -204,6 +201,5 @@ def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     assert law_alone > 0.18, law_alone
     assert caught_up < 0.11, caught_up
     joints, _ = urdf.load()
-    names = ("RShoulderPitch", "RShoulderRoll", "RElbowYaw", "RElbowRoll", "RWristYaw")
-    speed = np.array([joints[n].velocity for n in names])  # [rad/s]
+    speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
     assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)

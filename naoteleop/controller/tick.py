@@ -81,7 +81,6 @@ class Controller:
         )
         self.reach_velocity = {c: np.zeros(len(q)) for c, q in self.reach_q.items()}
         self.reach_limited = False
-        self.command_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last command
         self.arm_scale = 1.0  # the capture-point safety's factor on this tick's arm steps
         self._ease_velocity = np.zeros_like(self.q)  # (J,) [rad/s] of the last easing tick
         self._ease_last = np.full_like(self.q, np.nan)  # (J,) its output (NaN: none yet)
@@ -282,11 +281,11 @@ class Controller:
             chain, q, goal, self.ik_method, gain=self.gain, damping=self.damping, dt=cfg.dt,
             target_velocity=velocity if cfg.feed_forward else None, pinv_ratio=cfg.pinv_ratio,
         )  # fmt: skip
-        step = self.catch_up(chain, q, goal, step)
+        error = float(np.linalg.norm(kinematics.fk_matrix(chain, q)[:3, 3] - goal))  # [m]
+        step = self.catch_up(chain, q, goal, step, error)
         gap = self.reach.gap.get(chain, 0.0)
         if gap <= REACH_PULL_GAP_M:
             return step
-        error = float(np.linalg.norm(kinematics.fk_matrix(chain, q)[:3, 3] - goal))
         w = min((gap - REACH_PULL_GAP_M) / REACH_PULL_RAMP_M, 1.0)
         w *= min(max((REACH_PULL_ERROR_M - error) / REACH_PULL_RAMP_M, 0.0), 1.0)
         apart = float(np.max(np.abs(self.reach_q[chain] - q)))
@@ -298,9 +297,11 @@ class Controller:
         pulled = q + cfg.dt * (q_velocity + self.gain * (q_goal - q))
         return np.asarray(np.clip((1.0 - w) * step + w * pulled, self.lower[idx], self.upper[idx]))
 
-    def catch_up(self, chain: str, q: FloatArray, goal: FloatArray, step: FloatArray) -> FloatArray:
-        """(n,) ``step`` [rad] (the control law's next angles from ``q``), or, when the arm is more
-        than ``config.catch_up_m`` from ``goal`` (3,) [m] and the capture-point safety is not
+    def catch_up(
+        self, chain: str, q: FloatArray, goal: FloatArray, step: FloatArray, error_m: float
+    ) -> FloatArray:
+        """(n,) ``step`` [rad] (the control law's next angles from ``q``), or, when the arm is
+        ``error_m`` more than ``config.catch_up_m`` from ``goal`` (3,) [m] and the capture-point safety is not
         slowing the arms much (:attr:`arm_scale` at least :data:`CATCH_UP_MIN_SCALE`), the
         posture within one tick's joint travel (the safety layer's speed limits) of ``q`` that
         is closest to ``goal``, searched from the law's step (:func:`naoteleop.reach.closest_from`
@@ -315,9 +316,7 @@ class Controller:
         within 44 mm, ``bench/arm_speed_bound.py``.) Near the goal the law is as the seed has
         it. The capture-point safety's slowing applies to the step as to the law's."""
         threshold = self.config.catch_up_m
-        if threshold <= 0.0 or self.arm_scale < CATCH_UP_MIN_SCALE:
-            return step
-        if float(np.linalg.norm(kinematics.fk_matrix(chain, q)[:3, 3] - goal)) <= threshold:
+        if threshold <= 0.0 or self.arm_scale < CATCH_UP_MIN_SCALE or error_m <= threshold:
             return step
         idx = self.slices[chain]
         travel = self.safety.max_step[idx]
@@ -425,9 +424,7 @@ class Controller:
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
-        safe = self.safety.clip(desired, self.q)
-        self.command_velocity = (safe - self.q) / self.config.dt
-        return safe
+        return self.safety.clip(desired, self.q)
 
     @property
     def interventions(self) -> int:
