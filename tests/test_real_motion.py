@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from naoteleop import cli, controller, ik, nao
+from naoteleop import cli, controller, ik, kinematics, nao
 from naoteleop.reach import ArmReach
 from naoteleop.retarget import Retargeter
 from naoteleop.robots.base import make_robot
@@ -189,17 +189,57 @@ def _arm_errors_against_reference(
 def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     """CMU 131_03 at 1.2-2.6 s: the right arm, fully bent in the corner of its ShoulderPitch,
     ShoulderRoll and ElbowRoll limits, is asked to reach up and out within 0.15 s. Against the
-    independent reference, the seed's law alone (``catch_up_m=0``) falls more than 180 mm behind;
-    with the catch-up step (the default) the arm stays within 110 mm (the balance slows the arms
-    in this hop: without it, 59 mm), and every command step is within the URDF's velocity
-    limits."""
+    independent reference, the seed's law alone (``catch_up_m=0``) falls more than 150 mm behind;
+    with the catch-up step (the default) the arm stays within 75 mm (the capture-point safety
+    slows the arms' motion toward the sole's edge in this hop: without the balance, 59 mm), and
+    every command step is within the URDF's velocity limits."""
     import urdf_reference as urdf
 
     motion = _excerpt("cmu_131_03", 1.2, 2.6)
     law_alone, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(catch_up_m=0.0))
     caught_up, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
-    assert law_alone > 0.18, law_alone
-    assert caught_up < 0.11, caught_up
+    assert law_alone > 0.15, law_alone
+    assert caught_up < 0.075, caught_up
     joints, _ = urdf.load()
     speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
     assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+
+
+def test_the_capture_safety_slows_only_the_arm_motion_that_moves_the_com_toward_the_edge() -> None:
+    """``Controller.slow_arms_toward`` against the whole-body CoM itself (``kinematics.com`` at
+    the two postures, not the CoM Jacobian the method uses): an arm step that moves the CoM along
+    the direction keeps 20 % of that motion and changes less than slowing the whole step to 20 %
+    would; a step that moves the CoM away, and the legs' and head's entries, are left as they
+    are."""
+    rng = np.random.default_rng(7)
+    start = dict(nao.STAND_INIT)
+    for chain in ("LArm", "RArm"):
+        lower, upper = nao.limits(chain)
+        start.update(zip(nao.joint_names(chain), rng.uniform(lower + 0.2, upper - 0.2), strict=True))
+    ctl = controller.Controller(controller.ControllerConfig(), start, has_imu=False)
+    arms = np.concatenate([ctl.slices[c] for c in ("LArm", "RArm")])
+    others = np.setdiff1d(np.arange(len(ctl.q)), arms)
+
+    def com(q: np.ndarray) -> np.ndarray:
+        return kinematics.com(dict(zip(controller.JOINT_NAMES, q.tolist(), strict=True)))
+
+    direction = np.array([0.6, -0.8, 0.0])  # torso frame, unit
+    toward = away = 0
+    for _ in range(40):
+        step = np.zeros(len(ctl.q))
+        step[arms] = rng.uniform(-0.005, 0.005, len(arms))  # [rad], half a tick at full speed
+        desired = ctl.q + step
+        slowed = desired.copy()
+        ctl.slow_arms_toward(slowed, direction, 0.2)
+        moved = com(desired) - com(ctl.q)  # [m]
+        before, after = float(direction @ moved), float(direction @ (com(slowed) - com(ctl.q)))
+        assert np.array_equal(slowed[others], desired[others])
+        if before > 1e-7:
+            # to first order in the step: within 2 % of the CoM's whole motion
+            assert abs(after - 0.2 * before) < 0.02 * np.linalg.norm(moved), (before, after)
+            assert np.linalg.norm(slowed - desired) < 0.8 * np.linalg.norm(step)
+            toward += 1
+        elif before < -1e-7:
+            assert np.array_equal(slowed, desired)
+            away += 1
+    assert toward >= 10 and away >= 10, (toward, away)

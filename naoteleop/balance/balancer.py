@@ -104,6 +104,7 @@ class BalanceOutput:
         sole_targets: {"left", "right": (3,) sole position targets in the torso frame [m]}.
         capture_xy: (2,) the capture point, same frame as ``com_xy`` [m] (``"static"``: the CoM).
         capture_margin_m: its signed margin to ``polygon`` [m] (``"static"``: NaN).
+        ground_axes: (2, 3) the frame's ground x and y axes in the torso frame (rows).
     """
 
     leg_angles: dict[str, float]
@@ -117,6 +118,7 @@ class BalanceOutput:
     sole_targets: dict[str, FloatArray] = field(default_factory=dict)
     capture_xy: FloatArray = field(default_factory=lambda: np.zeros(2))
     capture_margin_m: float = math.nan
+    ground_axes: FloatArray = field(default_factory=lambda: np.eye(3)[:2])
 
 
 _LLEG, _RLEG = kinematics.BODY_CHAINS.index("LLeg"), kinematics.BODY_CHAINS.index("RLeg")
@@ -522,6 +524,7 @@ class Balancer:
             sole_targets={side: np.array(t) for side, t in targets.items()},
             capture_xy=np.array(self.capture_xy if capture else (com_x, com_y)),
             capture_margin_m=geometry.margin(*self.capture_xy, polygon) if capture else math.nan,
+            ground_axes=np.array([R[0], R[1]], dtype=float),
         )
 
     # --- pieces ------------------------------------------------------------------------------

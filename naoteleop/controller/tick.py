@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from naoteleop import balance, ik, kinematics, nao, reach, safety, wholebody
+from naoteleop import balance, geometry, ik, kinematics, nao, reach, safety, wholebody
 from naoteleop.controller.config import (
     ARM_CHAINS,
     JOINT_NAMES,
@@ -381,11 +381,31 @@ class Controller:
         if info.targets:  # the legs' targets are the balance's sole targets
             for side, chain in (("left", "LLeg"), ("right", "RLeg")):
                 info.targets[chain] = np.asarray(out.sole_targets[side], dtype=float)
-        self.arm_scale = arm_speed_scale(out.capture_margin_m, self.balancer.tilt_deviation())
-        if self.arm_scale < 1.0:  # the capture point nears the polygon's edge: slow the arms
+        deviation = self.balancer.tilt_deviation()
+        by_capture = arm_speed_scale(out.capture_margin_m)
+        by_tilt = arm_speed_scale(math.nan, deviation)
+        self.arm_scale = min(by_capture, by_tilt)
+        if by_tilt < 1.0:  # the torso rocks: slow the arms' whole step
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 desired[idx] = self.q[idx] + self.arm_scale * (desired[idx] - self.q[idx])
+        elif by_capture < 1.0:  # the capture point nears the polygon's edge: slow the arms toward it
+            toward_edge = -margin_gradient(out.capture_xy, out.polygon)
+            self.slow_arms_toward(desired, out.ground_axes.T @ toward_edge, by_capture)
+
+    def slow_arms_toward(self, desired: FloatArray, direction_torso: FloatArray, scale: float) -> None:
+        """Scale by ``scale`` the part of the arms' step in ``desired`` (J,) [rad] (in place) that
+        moves the whole-body CoM along ``direction_torso`` (3,) (torso frame), by the least
+        joint-space change; the rest of the step, and a step that moves the CoM away, stay."""
+        angles = dict(zip(JOINT_NAMES, self.q.tolist(), strict=True))
+        idx = np.concatenate([self.slices[c] for c in ARM_CHAINS])
+        J = np.hstack([kinematics.com_jacobian(c, angles) for c in ARM_CHAINS])  # (3, 10)
+        g = J.T @ direction_torso  # d(CoM along the direction) / dq
+        step = desired[idx] - self.q[idx]
+        along = float(g @ step)
+        gg = float(g @ g)
+        if along > 0.0 and gg > 1e-12:
+            desired[idx] = self.q[idx] + step - (1.0 - scale) * along * g / gg
 
     def _anticipated(self, info: TickInfo) -> str | None:
         """While tracking in double support, the one-leg support the person's support detector is
@@ -589,7 +609,9 @@ ARM_SLOW_MARGIN_M = (0.01, 0.03)
 """The capture-point safety slows the arms (``"capture"`` balance): full speed while the capture
 point is more than 30 mm inside the support polygon, linearly slower to 20 % at 10 mm (arms
 swung at human speed rocked the MuJoCo NAO over its toes while the static CoM margin was still
-positive)."""
+positive). Only the part of the arms' step that moves the CoM toward the nearest edge is slowed
+(:meth:`Controller.slow_arms_toward`): slowing the whole step held a bent arm 91 mm behind its
+reference in CMU 131_03's hop (kinematic, dq), against 66 mm."""
 
 
 ARM_SLOW_TILT_RAD = (0.02, 0.05)
@@ -598,7 +620,24 @@ ARM_SLOW_TILT_RAD = (0.02, 0.05)
 """... and full speed while the torso's tilt is within 1.1 degrees of the balance's reset one,
 linearly slower to 20 % at 2.9 degrees (the robot rocking over its toes or heels: CMU 01_01's
 jumps at 2x speed rocked the MuJoCo NAO over with the arms at full speed; slowing from 2 to 8
-degrees it still fell, 2 s later; from 0.6 degrees the demo's slow arm raise missed its 1 cm)."""
+degrees it still fell, 2 s later; from 0.6 degrees the demo's slow arm raise missed its 1 cm).
+While the torso rocks, the arms' whole step is slowed, by the smaller of the two factors:
+slowing only its CoM motion along the lean, as for the capture point, let the MuJoCo NAO fall on
+4 of 16 corpus clips (dq), and the capture point's partial slowing followed by this factor let it
+fall on mixamo_01_01_fast (matrix); what rocks it is the arms' reaction, not only their CoM."""
+
+
+def margin_gradient(point_xy: FloatArray, polygon: FloatArray, h: float = 1e-4) -> FloatArray:
+    """(2,) unit gradient of :func:`naoteleop.geometry.margin` at ``point_xy`` (2,) [m] for a
+    (k, 2) polygon: the direction that deepens the point into it (zeros where flat)."""
+    x, y = float(point_xy[0]), float(point_xy[1])
+    corners = [(float(a), float(b)) for a, b in polygon]
+    grad = np.array([
+        geometry.margin(x + h, y, corners) - geometry.margin(x - h, y, corners),
+        geometry.margin(x, y + h, corners) - geometry.margin(x, y - h, corners),
+    ])  # fmt: skip
+    norm = float(np.linalg.norm(grad))
+    return grad / norm if norm > 0.0 else grad
 
 
 def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:
