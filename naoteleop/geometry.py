@@ -121,6 +121,20 @@ def signed_margin(point: ArrayLike, polygon: ArrayLike) -> float:
     return margin(px, py, _pairs(polygon))
 
 
+def margin_gradient(point: ArrayLike, polygon: ArrayLike, h: float = 1e-4) -> FloatArray:
+    """(2,) unit gradient of :func:`margin` at a (2,) point [m] for a convex (k, 2) polygon (central
+    differences of step ``h`` [m]): the direction that deepens the point into the polygon, or
+    moves it back toward it from outside (zeros where the margin is flat)."""
+    px, py = np.asarray(point, dtype=float).reshape(2).tolist()
+    pairs = _pairs(polygon)
+    grad = np.array([
+        margin(px + h, py, pairs) - margin(px - h, py, pairs),
+        margin(px, py + h, pairs) - margin(px, py - h, pairs),
+    ])  # fmt: skip
+    norm = float(np.linalg.norm(grad))
+    return grad / norm if norm > 0.0 else grad
+
+
 def polygon_centroid(polygon: ArrayLike) -> FloatArray:
     """(2,) area centroid of a simple (k, 2) polygon (k >= 3)."""
     return np.array(centroid(_pairs(polygon)))

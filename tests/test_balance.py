@@ -35,6 +35,22 @@ def test_signed_margin_against_rectangle_geometry() -> None:
         assert balance.signed_margin(p, rect) == pytest.approx(expected, abs=1e-12)
 
 
+def test_margin_gradient_points_into_the_rectangle_from_its_nearest_edge() -> None:
+    """Inside: the inward normal of the nearest edge; outside: toward the nearest point of the
+    rectangle (both worked out from the rectangle, not from the margin's code)."""
+    from naoteleop import geometry
+
+    rect = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.05], [0.0, 0.05]])
+    cases = {
+        (0.09, 0.02): (-1.0, 0.0),  # nearest edge x = 0.1
+        (0.05, 0.004): (0.0, 1.0),  # nearest edge y = 0
+        (0.13, 0.02): (-1.0, 0.0),  # outside, beyond x = 0.1
+        (0.13, 0.09): (-0.6, -0.8),  # outside, beyond the corner (0.1, 0.05): (0.03, 0.04) away
+    }
+    for point, expected in cases.items():
+        np.testing.assert_allclose(geometry.margin_gradient(point, rect), expected, atol=1e-6)
+
+
 def test_double_support_polygon_is_hull_of_both_soles() -> None:
     angles = dict(nao.STAND_INIT)
     st = balance.stability(angles, "double")

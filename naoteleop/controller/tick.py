@@ -390,14 +390,14 @@ class Controller:
                 idx = self.slices[chain]
                 desired[idx] = self.q[idx] + self.arm_scale * (desired[idx] - self.q[idx])
         elif by_capture < 1.0:  # the capture point nears the polygon's edge: slow the arms toward it
-            toward_edge = -margin_gradient(out.capture_xy, out.polygon)
+            toward_edge = -geometry.margin_gradient(out.capture_xy, out.polygon)
             self.slow_arms_toward(desired, out.ground_axes.T @ toward_edge, by_capture)
 
     def slow_arms_toward(self, desired: FloatArray, direction_torso: FloatArray, scale: float) -> None:
         """Scale by ``scale`` the part of the arms' step in ``desired`` (J,) [rad] (in place) that
         moves the whole-body CoM along ``direction_torso`` (3,) (torso frame), by the least
         joint-space change; the rest of the step, and a step that moves the CoM away, stay."""
-        angles = dict(zip(JOINT_NAMES, self.q.tolist(), strict=True))
+        angles = self._angles(self.q)
         idx = np.concatenate([self.slices[c] for c in ARM_CHAINS])
         J = np.hstack([kinematics.com_jacobian(c, angles) for c in ARM_CHAINS])  # (3, 10)
         g = J.T @ direction_torso  # d(CoM along the direction) / dq
@@ -625,19 +625,6 @@ While the torso rocks, the arms' whole step is slowed, by the smaller of the two
 slowing only its CoM motion along the lean, as for the capture point, let the MuJoCo NAO fall on
 4 of 16 corpus clips (dq), and the capture point's partial slowing followed by this factor let it
 fall on mixamo_01_01_fast (matrix); what rocks it is the arms' reaction, not only their CoM."""
-
-
-def margin_gradient(point_xy: FloatArray, polygon: FloatArray, h: float = 1e-4) -> FloatArray:
-    """(2,) unit gradient of :func:`naoteleop.geometry.margin` at ``point_xy`` (2,) [m] for a
-    (k, 2) polygon: the direction that deepens the point into it (zeros where flat)."""
-    x, y = float(point_xy[0]), float(point_xy[1])
-    corners = [(float(a), float(b)) for a, b in polygon]
-    grad = np.array([
-        geometry.margin(x + h, y, corners) - geometry.margin(x - h, y, corners),
-        geometry.margin(x, y + h, corners) - geometry.margin(x, y - h, corners),
-    ])  # fmt: skip
-    norm = float(np.linalg.norm(grad))
-    return grad / norm if norm > 0.0 else grad
 
 
 def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:
