@@ -135,8 +135,18 @@ def geometric_jacobian(chain_name: str, q: ArrayLike) -> FloatArray:
     p_effector = frames[-1, :3, 3]
     axes = frames[:-1, :3, 2]  # (n, 3) joint axes z_i
     origins = frames[:-1, :3, 3]
-    linear = np.cross(axes, p_effector - origins)
+    linear = cross_rows(axes, p_effector - origins)
     return np.vstack([linear.T, axes.T])
+
+
+def cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(n, 3) row-wise cross products of (n, 3) arrays: ``np.cross``'s result without its
+    axis handling, which costs about 15 us a call, half of an arm Jacobian."""
+    out = np.empty((len(a), 3))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 # --- Dual quaternions (DQRobotics) -------------------------------------------------------------

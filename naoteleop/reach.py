@@ -41,6 +41,9 @@ GRID_STEPS = (13, 9, 13, 9)
 FAR_POSTURE_RAD = 0.5
 """A solution this far [rad] (one joint) from the preferred posture sends the search to the table
 too, as a target not reached does."""
+STILL_RAD = 1e-3
+"""A warm-started solution that moved less than this [rad] (every joint) from the warm start, and
+reaches the target within ``ArmReach.table_gap_m``, needs no table search."""
 NEAR_TABLE_M = 0.03
 """Of the table postures within this [m] of the nearest one to a target, the one nearest the warm
 start in joint space is a start too (the arm's own basin, when the warm start is stuck)."""
@@ -68,7 +71,7 @@ def position_jacobian(chain: str, q: FloatArray) -> tuple[FloatArray, FloatArray
     """(effector position (3,), its (3, n) Jacobian) in the torso frame from one FK pass."""
     frames = kinematics.joint_frames(chain, q)
     p = frames[-1, :3, 3]
-    J = np.cross(frames[:-1, :3, 2], p - frames[:-1, :3, 3]).T
+    J = kinematics.cross_rows(frames[:-1, :3, 2], p - frames[:-1, :3, 3]).T
     return p, J
 
 
@@ -134,6 +137,11 @@ class ArmReach:
     Args:
         q: {chain: (5,) warm start [rad]}.
         tolerance_m: a target is reached within this [m].
+        table_gap_m: the table is searched only when the local solutions miss the target by
+            more than this [m]: no other basin can be closer by more than the miss. An arm
+            stretched straight at its target misses it by a fraction of a millimetre on every
+            frame, and the table's searches cost 20 ms an arm (the controller's tick budget is
+            10 ms).
         candidates: the table's nearest postures solved from besides the warm start.
         posture_cost_m_rad: a solution's distance counts this much more per radian of its
             largest joint difference from the preferred posture [m/rad], ...
@@ -147,6 +155,7 @@ class ArmReach:
 
     q: dict[str, FloatArray]
     tolerance_m: float = 1e-4
+    table_gap_m: float = 2e-3
     candidates: int = 3
     posture_cost_m_rad: float = 2.5e-3
     max_posture_cost_m: float = 4e-3
@@ -178,8 +187,14 @@ class ArmReach:
         found = [closest_from(chain, target, warm, self.iterations)]
         if prefer is not None and float(np.max(np.abs(home - warm))) > 1e-6:
             found.append(closest_from(chain, target, home, self.iterations))
-        best = min(found, key=lambda f: f[2])
-        if best[2] > self.tolerance_m or float(np.max(np.abs(best[0] - home))) > FAR_POSTURE_RAD:
+        near_home = any(
+            f[2] <= self.table_gap_m and float(np.max(np.abs(f[0] - home))) <= FAR_POSTURE_RAD for f in found
+        )
+        # the warm start still reaches the target where it stands: the basin a full search chose
+        # (the arm is on its way there; the search from home may wander along a joint that hardly
+        # moves the hand, ElbowYaw of a straight arm)
+        stays = found[0][2] <= self.table_gap_m and float(np.max(np.abs(found[0][0] - warm))) < STILL_RAD
+        if not (near_home or stays):
             q_table, x_table = workspace_table(chain)
             d = np.sqrt(np.einsum("ij,ij->i", x_table - target, x_table - target))
             order = np.argsort(d)[: 8 * self.candidates]  # the nearest table postures first

@@ -69,6 +69,24 @@ def test_lost_robot_ends_the_run_with_one_line(failure: str, tmp_path: Path) -> 
     print(f"{failure}: exit {elapsed:.2f} s after the failure")  # the figure of the notes (not asserted)
 
 
+def test_a_service_removed_mid_run_is_a_lost_connection(tmp_path: Path) -> None:
+    """NAOqi stopping unregisters its services before the connection closes: the calls in flight
+    fail with "Service removed" first. That is the robot lost too, not some other error."""
+    virtual = VirtualNao().start()
+    try:
+        proc = start_run(virtual.url, tmp_path)
+        wait_for_tracking(virtual, proc)
+        virtual.remove_service("ALMotion")  # the connection stays open
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        virtual.stop()
+    lines = error_lines(stderr)
+    assert proc.returncode == 2, stderr
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("naoteleop run: error: lost connection to NAOqi at "), lines[0]
+    assert "(ALMotion unregistered; " in lines[0], lines[0]
+
+
 def test_slow_link_final_posture_acknowledged_reported_once(caplog: pytest.LogCaptureFixture) -> None:
     full = sources.synthetic("right-arm-raise")
     n = int(3.0 * full.fps)

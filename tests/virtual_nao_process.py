@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import json
 import os
-import select
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -36,18 +37,30 @@ def virtual_nao_process(tmp_path: Path, *options: str) -> Iterator[tuple[str, Pa
          *options],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT, env=env,
     )  # fmt: skip
-    try:
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def pump() -> None:  # a thread: select() on a buffered pipe misses lines already read ahead
         assert proc.stdout is not None
+        for text in proc.stdout:
+            lines.put(text)
+        lines.put(None)
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    try:
         deadline = time.monotonic() + 60.0
-        line = ""
-        while url not in line:  # libqi may log to stdout too
-            ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            assert ready, "the virtual NAO did not announce itself"
-            line = proc.stdout.readline()
-            assert line, "the virtual NAO exited"
+        line: str | None = ""
+        while line is None or url not in line:  # libqi may log to stdout too
+            assert line is not None, "the virtual NAO exited"
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError("the virtual NAO did not announce itself") from None
         yield url, log
         proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=30)
+        proc.wait(timeout=30)
+        reader.join(timeout=10)
+        rest = "".join(text for text in iter(lines.get_nowait, None))
         assert proc.returncode == 0 and "stopped" in rest, rest
     finally:
         if proc.poll() is None:

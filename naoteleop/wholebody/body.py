@@ -160,11 +160,11 @@ class NumpyKinematics:
             positions[e] = p
             rotations[e] = frames[-1, :3, :3]
             row = 3 * e if e < 2 else 6 + 6 * (e - 2)
-            J[row : row + 3, cols] = np.cross(axes, p - origins).T
+            J[row : row + 3, cols] = kinematics.cross_rows(axes, p - origins).T
             if e >= 2:
                 J[row + 3 : row + 6, cols] = axes.T
         for cols, axes, lever, _ in com_cols:
-            J[ROW_COM : ROW_COM + 3, cols] = np.cross(axes, lever).T / nao.TOTAL_MASS
+            J[ROW_COM : ROW_COM + 3, cols] = kinematics.cross_rows(axes, lever).T / nao.TOTAL_MASS
         return BodyState(positions, rotations, moment / nao.TOTAL_MASS, J)
 
 

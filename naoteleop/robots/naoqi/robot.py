@@ -68,6 +68,15 @@ from naoteleop.robots.naoqi_tls import KnownRobots, PinnedRelay, check_credentia
 
 log = logging.getLogger(__name__)
 
+CONTROL_SERVICES = ("ALMotion", "ALMemory")
+"""The services the control loop calls. A call that fails while the session still counts as
+connected is a lost robot when one of them is no longer registered: NAOqi stopping (or
+restarting) unregisters its services before it closes the connection, and libqi fails the calls
+in flight meanwhile ("Service removed", "Socket is not connected", "The call request could not
+be handled", depending on the moment)."""
+PROBE_TIMEOUT_S = 1.0
+"""How long a failed call's check of the service list may wait [s] (no answer: the robot is lost)."""
+
 
 class NaoqiRobot(Robot):
     """A NAO (NAOqi 2.x) reached through libqi.
@@ -241,7 +250,25 @@ class NaoqiRobot(Robot):
         text = first_line(error)
         if self._lost_reason is not None or not self._session.isConnected():
             return self._lost_error(text)
+        gone = self._services_gone()
+        if gone:
+            return self._lost_error(f"{gone}; {what}: {text}")
         return BackendError(f"{what} failed on NAOqi at {self.url}: {text}")
+
+    def _services_gone(self) -> str:
+        """Why the robot's end is gone ("ALMotion unregistered"; the service list not answering
+        within :data:`PROBE_TIMEOUT_S`), or "" if :data:`CONTROL_SERVICES` are all registered."""
+        try:
+            future = self._session.services(_async=True)
+            if not wait(future, PROBE_TIMEOUT_S):
+                return "the service directory did not answer"
+            if future.hasError():
+                return f"the service directory failed: {first_line(future.error())}"
+            names = {str(info["name"]) if isinstance(info, Mapping) else str(info) for info in future.value()}
+        except RuntimeError as exc:
+            return f"the service directory failed: {first_line(exc)}"
+        missing = [name for name in CONTROL_SERVICES if name not in names]
+        return f"{' and '.join(missing)} unregistered" if missing else ""
 
     # --- state --------------------------------------------------------------------------------
 

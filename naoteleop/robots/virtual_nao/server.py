@@ -16,7 +16,7 @@ from types import FrameType
 from typing import Any
 from urllib.parse import urlsplit
 
-from naoteleop.errors import BackendError, InvalidInputError
+from naoteleop.errors import BackendError, InvalidInputError, UnknownNameError
 from naoteleop.loopback import is_loopback
 from naoteleop.robots.base import Robot
 from naoteleop.robots.naoqi import NAOQI_BODY_NAMES, QI_SETTLE_S
@@ -120,6 +120,7 @@ class VirtualNao:
         self._thread: threading.Thread | None = None
         self._url: str | None = None
         self._error: BaseException | None = None
+        self._service_ids: dict[str, int] = {}
 
     @property
     def url(self) -> str:
@@ -148,7 +149,8 @@ class VirtualNao:
                 "(is a virtual NAO or naoqi already running there? pick another port)"
             ) from None
         for service in (ALMotion(core), ALMemory(core), ALRobotPosture(core), ALAutonomousLife(core)):
-            session.registerService(type(service).__name__, service)
+            name = type(service).__name__
+            self._service_ids[name] = int(session.registerService(name, service))
         self._core, self._session = core, session
         self._url = session.endpoints()[0]
         self._thread = threading.Thread(target=self._run, name="virtual-nao-100Hz", daemon=True)
@@ -173,6 +175,15 @@ class VirtualNao:
         except BaseException as exc:  # keep the fault for stop() and the log; stop serving
             self._error = exc
             log.error("virtual NAO simulation failed: %s", exc)
+
+    def remove_service(self, name: str) -> None:
+        """Unregister one service (a NAOqi module that stops) while the connection stays open:
+        clients' calls to it then fail with libqi's "Service removed"."""
+        if self._session is None:
+            raise BackendError("the virtual NAO is not started")
+        if name not in self._service_ids:
+            raise UnknownNameError("virtual NAO service", name, tuple(self._service_ids))
+        self._session.unregisterService(self._service_ids.pop(name))
 
     def stop(self) -> None:
         """Stop the simulation thread and close the session (clients see a disconnection); idempotent."""
