@@ -8,15 +8,15 @@ arm does reach), and when it escapes, the point *jumps*.
 
 :class:`ArmReach` keeps, per arm, the last solution and a coarse table of the arm's workspace (a
 joint grid, built once): each frame it solves from the warm start (and from the arm's own
-posture) and, unless that reaches the target, also from the table's nearest postures to the
-target, and keeps the closest result (a result's distance counts ``posture_cost_m_rad`` more
-per radian that its posture differs from the arm's, up to ``max_posture_cost_m``, so that the
-arm keeps its basin where another is hardly closer and equal branches do not alternate). A
-change of the closest point that the person's target did not make (a branch flip: the point
-moves more than the raw target plus ``jump_tolerance_m``) becomes a motion at ``max_speed_m_s``
-toward the new point (and never more than ``max_step_m`` in a frame where the raw target moved
-less than ``still_m``), never a jump, and the arm's frame is marked ``limited`` (the controller
-then feeds no velocity forward from it).
+posture) and, unless that comes within ``table_gap_m`` (2 mm) of the target, also from the
+table's nearest postures to the target, and keeps the closest result (a result's distance
+counts ``posture_cost_m_rad`` more per radian that its posture differs from the arm's, up to
+``max_posture_cost_m``, so that the arm keeps its basin where another is hardly closer and equal
+branches do not alternate). A change of the closest point that the person's target did not make
+(a branch flip: the point moves more than the raw target plus ``jump_tolerance_m``) becomes a
+motion at ``max_speed_m_s`` toward the new point (and never more than ``max_step_m`` in a frame
+where the raw target moved less than ``still_m``), never a jump, and the arm's frame is marked
+``limited`` (the controller then feeds no velocity forward from it).
 
 Solutions come from :func:`closest_from`, a projected Levenberg-Marquardt search of the closest
 point within the joint limits (the IK control laws converge slowly along the workspace boundary,
@@ -38,12 +38,6 @@ from naoteleop.nao import FloatArray
 ARM_CHAINS: tuple[str, ...] = ("LArm", "RArm")
 GRID_STEPS = (13, 9, 13, 9)
 """Grid points over ShoulderPitch, ShoulderRoll, ElbowYaw, ElbowRoll (WristYaw at 0): 13 689."""
-FAR_POSTURE_RAD = 0.5
-"""A solution this far [rad] (one joint) from the preferred posture sends the search to the table
-too, as a target not reached does."""
-STILL_RAD = 1e-3
-"""A warm-started solution that moved less than this [rad] (every joint) from the warm start, and
-reaches the target within ``ArmReach.table_gap_m``, needs no table search."""
 NEAR_TABLE_M = 0.03
 """Of the table postures within this [m] of the nearest one to a target, the one nearest the warm
 start in joint space is a start too (the arm's own basin, when the warm start is stuck)."""
@@ -137,8 +131,9 @@ class ArmReach:
     Args:
         q: {chain: (5,) warm start [rad]}.
         tolerance_m: a target is reached within this [m].
-        table_gap_m: the table is searched only when the local solutions miss the target by
-            more than this [m]: no other basin can be closer by more than the miss. An arm
+        table_gap_m: the table is searched only when the search from the preferred posture
+            misses the target by more than this [m]: no other basin can be closer by more than
+            the miss. An arm
             stretched straight at its target misses it by a fraction of a millimetre on every
             frame, and the table's searches cost 20 ms an arm (the controller's tick budget is
             10 ms).
@@ -175,9 +170,9 @@ class ArmReach:
         self, chain: str, target: FloatArray, prefer: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray]:
         """(position (3,), posture (5,)) closest to ``target`` found from the warm start, from
-        ``prefer`` (5,) (the arm's own posture, say; default: the warm start) and, unless those
-        reach it near ``prefer``, from the table's nearest postures in other basins (first, of the
-        table postures about as near the target, the one nearest ``prefer``). Of the solutions
+        ``prefer`` (5,) (the arm's own posture, say; default: the warm start) and, unless that
+        comes within ``table_gap_m`` of it, from the table's nearest postures in other basins
+        (first, of the table postures about as near the target, the one nearest ``prefer``). Of the solutions
         found, the one of least distance plus ``posture_cost_m_rad`` times its largest joint
         difference from ``prefer`` (at most ``max_posture_cost_m``): the arm keeps its basin
         where another is hardly closer and equal branches do not alternate. Updates the warm
@@ -187,14 +182,10 @@ class ArmReach:
         found = [closest_from(chain, target, warm, self.iterations)]
         if prefer is not None and float(np.max(np.abs(home - warm))) > 1e-6:
             found.append(closest_from(chain, target, home, self.iterations))
-        near_home = any(
-            f[2] <= self.table_gap_m and float(np.max(np.abs(f[0] - home))) <= FAR_POSTURE_RAD for f in found
-        )
-        # the warm start still reaches the target where it stands: the basin a full search chose
-        # (the arm is on its way there; the search from home may wander along a joint that hardly
-        # moves the hand, ElbowYaw of a straight arm)
-        stays = found[0][2] <= self.table_gap_m and float(np.max(np.abs(found[0][0] - warm))) < STILL_RAD
-        if not (near_home or stays):
+        # the search from the arm's own posture (the last one) comes within the gap: its basin
+        # reaches the target (it may have wandered along a joint that hardly moves the hand,
+        # ElbowYaw of a straight arm: that is no reason to search further)
+        if found[-1][2] > self.table_gap_m:
             q_table, x_table = workspace_table(chain)
             d = np.sqrt(np.einsum("ij,ij->i", x_table - target, x_table - target))
             order = np.argsort(d)[: 8 * self.candidates]  # the nearest table postures first

@@ -126,6 +126,43 @@ def test_arm_targets_match_the_independent_reference() -> None:
     assert unreachable > 20  # the clips do leave the workspace: the search is exercised
 
 
+def test_a_straight_arm_just_short_of_its_target_searches_no_table(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An arm hanging straight, its target 0.9 mm beyond its reach (every frame of a person
+    standing with straight arms): ArmReach solves from the warm start and the arm's posture only
+    (the table's searches cost 20 ms an arm), and its point is the independent reference's. A
+    target 80 mm beyond reach, where the local solutions miss by more than 2 mm, still searches
+    the table."""
+    from naoteleop import reach
+
+    calls: list[int] = []
+    local_search = reach.closest_from
+
+    def counted(*args: object, **kwargs: object) -> tuple[np.ndarray, np.ndarray, float]:
+        calls.append(1)
+        return local_search(*args, **kwargs)  # type: ignore[arg-type]
+
+    _, upper = nao.limits("LArm")
+    hanging = np.array([1.45, 0.1, -1.0, float(upper[3]), 0.0])  # ElbowRoll at its straight limit
+    frames = kinematics.joint_frames("LArm", hanging)
+    shoulder, hand = frames[0, :3, 3], frames[-1, :3, 3]
+    outward = (hand - shoulder) / np.linalg.norm(hand - shoulder)
+    beyond = hand + 0.0025 * outward  # the shoulder point is not the reach sphere's centre
+    miss = reach.closest_from("LArm", beyond, hanging)[2]
+    assert 2e-4 < miss < 2e-3  # out of reach, by less than ArmReach.table_gap_m
+    arm = ArmReach(q={c: ik.default_start(c) for c in ARMS})
+    arm.closest("LArm", beyond, prefer=hanging)  # the first frame may search the table
+    monkeypatch.setattr(reach, "closest_from", counted)
+    for k in range(5):  # the person stands still: the target moves by a tenth of a millimetre
+        target = beyond + np.array([0.0, 1e-4 * k, 0.0])
+        point, _ = arm.closest("LArm", target, prefer=hanging)
+        assert np.linalg.norm(point - _reference("LArm", target[None])[0]) < 1e-3
+    assert len(calls) <= 2 * 5, len(calls)
+    calls.clear()
+    point, _ = arm.closest("LArm", hand + 0.08 * outward, prefer=hanging)
+    assert len(calls) > 2
+    assert np.linalg.norm(point - _reference("LArm", (hand + 0.08 * outward)[None])[0]) < 5e-3
+
+
 def _record_targets(
     points: dict[str, dict[float, np.ndarray]],
     raw: dict[str, dict[float, np.ndarray]],
