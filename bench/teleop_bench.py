@@ -51,7 +51,8 @@ CLIP = REPO / "data" / "mocap" / "01_01.bvh"
 PEER_VENV = REPO / ".venv-placo"
 PEER_SCRIPT = REPO / "bench" / "placo_peer.py"
 PLACO = "placo==0.10.2"
-SOLVERS: tuple[str, ...] = controller.SOLVERS
+# the controller's own solvers (naoqi's IK runs on the robot: no kinematic backend for it)
+SOLVERS: tuple[str, ...] = tuple(s for s in controller.SOLVERS if s != controller.ROBOT_SOLVER)
 RESULTS = REPO / "bench" / "results"
 CONVERGE_FRAMES = 12  # frames of the peer task on which wb's and placo's solutions are compared
 CONVERGE_ITERATIONS = 300

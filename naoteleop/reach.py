@@ -136,7 +136,10 @@ class ArmReach:
             the miss. An arm
             stretched straight at its target misses it by a fraction of a millimetre on every
             frame, and the table's searches cost 20 ms an arm (the controller's tick budget is
-            10 ms).
+            10 ms). Nor is it searched again while the target stays within ``table_move_m``
+            [m] of where it was at the last table search and the local solutions miss it by at
+            most ``table_gap_m`` more than the solution chosen then: the basins of the closest
+            point change with the target, and the warm start is the last choice.
         candidates: the table's nearest postures solved from besides the warm start.
         posture_cost_m_rad: a solution's distance counts this much more per radian of its
             largest joint difference from the preferred posture [m/rad], ...
@@ -151,6 +154,7 @@ class ArmReach:
     q: dict[str, FloatArray]
     tolerance_m: float = 1e-4
     table_gap_m: float = 2e-3
+    table_move_m: float = 0.02
     candidates: int = 3
     posture_cost_m_rad: float = 2.5e-3
     max_posture_cost_m: float = 4e-3
@@ -159,6 +163,8 @@ class ArmReach:
     max_step_m: float = 0.029
     still_m: float = 0.03
     iterations: int = 20
+    searched: dict[str, tuple[FloatArray, float]] = field(default_factory=dict)  # per arm, the
+    # target [m] and the chosen solution's distance to it [m] at the last table search
     point: dict[str, FloatArray] = field(default_factory=dict)  # the last output point
     raw: dict[str, FloatArray] = field(default_factory=dict)  # the last raw target
     gap: dict[str, float] = field(default_factory=dict)  # the last raw target's distance [m]
@@ -185,7 +191,14 @@ class ArmReach:
         # the search from the arm's own posture (the last one) comes within the gap: its basin
         # reaches the target (it may have wandered along a joint that hardly moves the hand,
         # ElbowYaw of a straight arm: that is no reason to search further)
-        if found[-1][2] > self.table_gap_m:
+        last = self.searched.get(chain)
+        table_searched = False
+        if found[-1][2] > self.table_gap_m and (
+            last is None
+            or float(np.linalg.norm(target - last[0])) > self.table_move_m
+            or min(f[2] for f in found) > last[1] + self.table_gap_m
+        ):
+            table_searched = True
             q_table, x_table = workspace_table(chain)
             d = np.sqrt(np.einsum("ij,ij->i", x_table - target, x_table - target))
             order = np.argsort(d)[: 8 * self.candidates]  # the nearest table postures first
@@ -201,7 +214,7 @@ class ArmReach:
                     continue  # the same basin as one already solved
                 tried.append(q0)
                 found.append(closest_from(chain, target, q0, 2 * self.iterations))
-        q_best, x_best, _ = min(
+        q_best, x_best, miss = min(
             found,
             key=lambda f: (
                 f[2]
@@ -209,6 +222,8 @@ class ArmReach:
             ),
         )
         self.q[chain] = q_best
+        if table_searched:
+            self.searched[chain] = (np.array(target, dtype=float), miss)
         return x_best, q_best
 
     def update(

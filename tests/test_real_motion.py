@@ -131,7 +131,7 @@ def test_a_straight_arm_just_short_of_its_target_searches_no_table(monkeypatch: 
     standing with straight arms): ArmReach solves from the warm start and the arm's posture only
     (the table's searches cost 20 ms an arm), and its point is the independent reference's. A
     target 80 mm beyond reach, where the local solutions miss by more than 2 mm, still searches
-    the table."""
+    the table, and again once it moved more than 20 mm since."""
     from naoteleop import reach
 
     calls: list[int] = []
@@ -157,10 +157,14 @@ def test_a_straight_arm_just_short_of_its_target_searches_no_table(monkeypatch: 
         point, _ = arm.closest("LArm", target, prefer=hanging)
         assert np.linalg.norm(point - _reference("LArm", target[None])[0]) < 1e-3
     assert len(calls) <= 2 * 5, len(calls)
-    calls.clear()
-    point, _ = arm.closest("LArm", hand + 0.08 * outward, prefer=hanging)
-    assert len(calls) > 2
-    assert np.linalg.norm(point - _reference("LArm", (hand + 0.08 * outward)[None])[0]) < 5e-3
+    far = hand + 0.08 * outward
+    for k, moved in enumerate((0.0, 1e-4, 2e-4, 0.025)):
+        calls.clear()
+        target = far + np.array([0.0, 0.0, moved])
+        point, _ = arm.closest("LArm", target, prefer=hanging)
+        assert np.linalg.norm(point - _reference("LArm", target[None])[0]) < 5e-3
+        # searched again only once the target moved more than table_move_m (20 mm) since
+        assert (len(calls) > 2) == (k in (0, 3)), (k, len(calls))
 
 
 def _record_targets(
