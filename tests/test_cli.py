@@ -132,6 +132,25 @@ def test_long_real_clip_of_an_unseen_rig_runs_without_violation(tmp_path: Path) 
     assert metrics["fell"] is False
 
 
+def test_a_second_demo_replaces_the_bags_of_the_first_and_nothing_else(tmp_path: Path) -> None:
+    """`make demo` twice into out/demo: each run's bag folder from the first demo (written by the
+    recorder) is removed before the second records there; a folder holding anything else is not."""
+    from naoteleop.cli.commands import previous_demo_bag
+
+    bag = tmp_path / "run" / "bag"
+    assert cli.main(["run", "--source", "synthetic:right-arm-raise", "--backend", "kinematic", "--quiet",
+                     "--out", str(tmp_path / "run"), "--record", str(bag)]) == 0  # fmt: skip
+    assert (bag / "metadata.yaml").exists()
+    previous_demo_bag(bag)
+    assert not bag.exists() and (tmp_path / "run" / "metrics.json").exists()
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "metadata.yaml").write_text("a user's own file\n")
+    (other / "notes.txt").write_text("keep\n")
+    previous_demo_bag(other)
+    assert sorted(p.name for p in other.iterdir()) == ["metadata.yaml", "notes.txt"]
+
+
 @pytest.mark.slow
 def test_demo_meets_its_figures(tmp_path: Path) -> None:
     """`naoteleop demo` (what `make demo` runs): the seed's three motions, matrix, dq and wb, two gain

@@ -77,6 +77,16 @@ def run_replay(args: argparse.Namespace) -> int:
     return fall_status(metrics)
 
 
+def previous_demo_bag(bag: Path) -> None:
+    """Remove ``bag`` if it is a bag folder an earlier ``naoteleop demo`` wrote there (only
+    ``bag.mcap`` and ``metadata.yaml``), so that the demo runs again into the same folder; leave
+    anything else for the recorder to refuse."""
+    if bag.is_dir() and {p.name for p in bag.iterdir()} <= {"bag.mcap", "metadata.yaml"}:
+        for p in bag.iterdir():
+            p.unlink()
+        bag.rmdir()
+
+
 def run_demo(args: argparse.Namespace) -> int:
     from naoteleop import report, sources
 
@@ -93,6 +103,7 @@ def run_demo(args: argparse.Namespace) -> int:
             max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
             live_view=getattr(args, "live_view", None), view_wait=args.view_wait and i == 1,
         )  # fmt: skip
+        previous_demo_bag(args.out / name / "bag")  # `make demo` twice: the second replaces the first
         log = teleoperate(
             sources.synthetic(motion_name), run_args, args.out / name, name, record=args.out / name / "bag"
         )  # each run's bag beside its report: open it in Foxglove, or `naoteleop replay` it
