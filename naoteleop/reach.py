@@ -133,11 +133,11 @@ class ArmReach:
         tolerance_m: a target is reached within this [m].
         table_gap_m: the table is searched only when the search from the preferred posture
             misses the target by more than this [m]: no other basin can be closer by more than
-            the miss. An arm
-            stretched straight at its target misses it by a fraction of a millimetre on every
-            frame, and the table's searches cost 20 ms an arm (the controller's tick budget is
-            10 ms). Nor is it searched again while the target stays within ``table_move_m``
-            [m] of where it was at the last table search and the local solutions miss it by at
+            the miss. An arm stretched straight at its target misses it by a fraction of a
+            millimetre on every frame, and the table's searches cost 20 ms an arm (the
+            controller's tick budget is 10 ms).
+        table_move_m: nor is the table searched again while the target stays within this [m]
+            of where it was at the last table search and the local solutions miss it by at
             most ``table_gap_m`` more than the solution chosen then: the basins of the closest
             point change with the target, and the warm start is the last choice.
         candidates: the table's nearest postures solved from besides the warm start.
@@ -188,9 +188,9 @@ class ArmReach:
         found = [closest_from(chain, target, warm, self.iterations)]
         if prefer is not None and float(np.max(np.abs(home - warm))) > 1e-6:
             found.append(closest_from(chain, target, home, self.iterations))
-        # the search from the arm's own posture (the last one) comes within the gap: its basin
-        # reaches the target (it may have wandered along a joint that hardly moves the hand,
-        # ElbowYaw of a straight arm: that is no reason to search further)
+        # no table where the search from the arm's own posture (the last one) comes within the
+        # gap (it may have wandered along a joint that hardly moves the hand, ElbowYaw of a
+        # straight arm: no reason to search further), nor near the last table search's target
         last = self.searched.get(chain)
         table_searched = False
         if found[-1][2] > self.table_gap_m and (

@@ -71,7 +71,8 @@ def test_lost_robot_ends_the_run_with_one_line(failure: str, tmp_path: Path) -> 
 
 def test_a_service_removed_mid_run_is_a_lost_connection(tmp_path: Path) -> None:
     """NAOqi stopping unregisters its services before the connection closes: the calls in flight
-    fail with "Service removed" first. That is the robot lost too, not some other error."""
+    fail first ("Service removed", "Socket is not connected", ...). That is the robot lost too,
+    not some other error."""
     virtual = VirtualNao().start()
     try:
         proc = start_run(virtual.url, tmp_path)

@@ -49,13 +49,14 @@ def virtual_nao_process(tmp_path: Path, *options: str) -> Iterator[tuple[str, Pa
     reader.start()
     try:
         deadline = time.monotonic() + 60.0
-        line: str | None = ""
-        while line is None or url not in line:  # libqi may log to stdout too
-            assert line is not None, "the virtual NAO exited"
+        while True:  # libqi may log to stdout too
             try:
                 line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
                 raise AssertionError("the virtual NAO did not announce itself") from None
+            assert line is not None, "the virtual NAO exited"
+            if url in line:
+                break
         yield url, log
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)

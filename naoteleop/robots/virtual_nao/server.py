@@ -178,7 +178,8 @@ class VirtualNao:
 
     def remove_service(self, name: str) -> None:
         """Unregister one service (a NAOqi module that stops) while the connection stays open:
-        clients' calls to it then fail with libqi's "Service removed"."""
+        clients' calls to it then fail (libqi's "Service removed", "Socket is not connected",
+        ... depending on the moment)."""
         if self._session is None:
             raise BackendError("the virtual NAO is not started")
         if name not in self._service_ids:
