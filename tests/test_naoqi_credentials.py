@@ -10,7 +10,6 @@ import socket
 import ssl
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -47,7 +46,8 @@ def openssl_fingerprint(cert: Path) -> str:
 
 class RecordingTlsServer:
     """Accepts TLS connections on 127.0.0.1 and records what each client sends (a robot that is
-    not one: it never answers, so a qi client eventually gives up)."""
+    not one: it never answers, and hangs up once the token has come, so a qi client gives up as
+    soon as its login has been delivered, not after a timeout that a loaded machine might beat)."""
 
     def __init__(self, cert: Path, key: Path) -> None:
         self.context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
@@ -72,7 +72,9 @@ class RecordingTlsServer:
         try:
             with self.context.wrap_socket(raw, server_side=True) as tls:
                 tls.settimeout(10.0)
-                while data := tls.recv(65536):
+                mine = bytearray()
+                while TOKEN.encode() not in mine and (data := tls.recv(65536)):
+                    mine += data
                     self.received += data
         except (OSError, ssl.SSLError):
             pass
@@ -97,7 +99,7 @@ def server(certificates: dict[str, tuple[Path, Path]]) -> Iterator[RecordingTlsS
 def connect(port: int, known: Path, trust: str | None = None) -> None:
     robot = NaoqiRobot(
         url=f"tcps://127.0.0.1:{port}", user="nao", token=TOKEN, trust_fingerprint=trust,
-        known_robots=known, connect_timeout_s=1.5,
+        known_robots=known, connect_timeout_s=30.0,  # the server hangs up at once after the login
     )  # fmt: skip
     robot.close()  # pragma: no cover - the recording server never lets it get this far
 
@@ -135,11 +137,6 @@ def test_pinned_robot_receives_the_token(server: RecordingTlsServer, tmp_path: P
     before = bytes(server.received)
     with pytest.raises(BackendError):  # the second time, the pin alone lets it through
         connect(server.port, known)
-    deadline = time.monotonic() + 10.0  # the server's thread may record the bytes after connect() gave up
-    while (
-        server.received.count(TOKEN.encode()) <= before.count(TOKEN.encode()) and time.monotonic() < deadline
-    ):
-        time.sleep(0.05)
     assert server.received.count(TOKEN.encode()) > before.count(TOKEN.encode())
 
 
