@@ -16,8 +16,10 @@ then each backend x solver runs :func:`controller.run` and we report:
   to the robot's swing sole 10 mm above the support sole (FK of the measured joints);
 * arm error against the reference [mm]: |gripper at the measured joints - reference closest
   point of the tick's frame| over the tracking ticks (the reference on every ``--ref-stride``-th
-  frame, default 3), RMS and max of both arms (``ref``), the
-  controller's own tracking error (against its targets) and the ``imitation_error`` (raw targets);
+  frame, default 3), RMS and max of both arms (``ref``); the same at the *commanded* joints
+  (``cmd``: what the controller asked, so ``ref`` minus ``cmd`` is the servo's lag, on MuJoCo);
+  the controller's own tracking error (against its targets) and the ``imitation_error`` (raw
+  targets);
 * ``jumps``: frames where an arm's target moved more than 30 mm while the raw target moved less
   (:func:`frame_jumps`);
 * ``interventions`` (samples the safety layer changed) and the run's wall time.
@@ -145,16 +147,20 @@ def run_clip(
             metrics = controller.run_metrics(log)
             assert metrics.get("skipped_leading_frames", 0) == skipped, (clip["name"], metrics)
             fi = _frame_of_tick(frame_times, log.times)
-            err_ref, jumps, own = [], 0, []
+            err_ref, err_cmd, jumps, own = [], [], 0, []
             for c in ARMS:
                 tracking = np.all(np.isfinite(log.targets[c]), axis=1)
                 has_ref = tracking & np.all(np.isfinite(reference[c][fi]), axis=1)
                 e = np.linalg.norm(log.reached[c] - reference[c][fi], axis=1)[has_ref]
                 err_ref.append(e)
+                cols = [log.joint_names.index(n) for n in ref.arm_path(c).names]
+                at_command = ref.gripper_positions(c, log.commanded[:, cols])  # URDF FK, not ours
+                err_cmd.append(np.linalg.norm(at_command - reference[c][fi], axis=1)[has_ref])
                 own_e = np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking]
                 own.append(own_e)
                 jumps += frame_jumps(log.targets[c], targets.points[c], fi)
             e_all = np.concatenate(err_ref) if err_ref else np.zeros(0)
+            cmd_all = np.concatenate(err_cmd) if err_cmd else np.zeros(0)
             own_all = np.concatenate(own)
             imitation = metrics.get("imitation_error") or {}
             latencies = metrics.get("lift_latency_s")
@@ -169,6 +175,8 @@ def run_clip(
                     "refused_lifts": metrics.get("refused_lifts"), "limited_s": metrics.get("limited_s"),
                     "arm_ref_rms_m": float(np.sqrt(np.mean(e_all**2))) if len(e_all) else None,
                     "arm_ref_max_m": float(np.max(e_all)) if len(e_all) else None,
+                    "arm_cmd_ref_rms_m": float(np.sqrt(np.mean(cmd_all**2))) if len(cmd_all) else None,
+                    "arm_cmd_ref_max_m": float(np.max(cmd_all)) if len(cmd_all) else None,
                     "arm_own_rms_m": float(np.sqrt(np.mean(own_all**2))) if len(own_all) else None,
                     "arm_own_max_m": float(np.max(own_all)) if len(own_all) else None,
                     "imitation_rms_m": max((v["rms_error_m"] for v in imitation.values()), default=None),
@@ -195,12 +203,14 @@ def _latencies(v: list[float | None]) -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| clip | rig | backend | solver | fell | lift latency [s] | arm err vs ref RMS / max [mm] "
-        "| own RMS / max [mm] | imitation RMS [mm] | jumps | interventions | limited [s] | wall [s] |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "| at the command RMS / max [mm] | own RMS / max [mm] | imitation RMS [mm] | jumps | interventions "
+        "| limited [s] | wall [s] |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = [
         f"| {r['clip']} | {r['rig']} | {r['backend']} | {r['solver']} | {'**yes**' if r['fell'] else 'no'} "
         f"| {_latencies(r['lift_latency_s'])} | {_mm(r['arm_ref_rms_m'])} / {_mm(r['arm_ref_max_m'])} "
+        f"| {_mm(r.get('arm_cmd_ref_rms_m'))} / {_mm(r.get('arm_cmd_ref_max_m'))} "
         f"| {_mm(r['arm_own_rms_m'])} / {_mm(r['arm_own_max_m'])} | {_mm(r['imitation_rms_m'])} "
         f"| {r['target_jumps']} | {r['interventions']} | "
         f"{'-' if r['limited_s'] is None else format(r['limited_s'], '.1f')} | {r['wall_s']:.1f} |"
@@ -210,8 +220,8 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def summary(rows: list[dict[str, Any]]) -> str:
-    out = ["| set | backend | solver | clips | falls | worst arm max vs ref [mm] | worst lift latency [s] |",
-           "|---|---|---|---|---|---|---|"]  # fmt: skip
+    out = ["| set | backend | solver | clips | falls | worst arm max vs ref [mm] | at the command [mm] "
+           "| worst lift latency [s] |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for held in (False, True):
         for backend in sorted({r["backend"] for r in rows}):
             for solver in sorted({r["solver"] for r in rows}):
@@ -225,9 +235,10 @@ def summary(rows: list[dict[str, Any]]) -> str:
                 lat = [x for r in sel for x in r["lift_latency_s"]]
                 worst = "-" if not lat else ("miss" if None in lat else f"{max(lat):.2f}")
                 worst_err = max((r["arm_ref_max_m"] or 0.0) for r in sel)
+                worst_cmd = max((r.get("arm_cmd_ref_max_m") or 0.0) for r in sel)
                 out.append(
                     f"| {'held out' if held else 'tuning'} | {backend} | {solver} | {len(sel)} "
-                    f"| {sum(r['fell'] for r in sel)} | {_mm(worst_err)} | {worst} |"
+                    f"| {sum(r['fell'] for r in sel)} | {_mm(worst_err)} | {_mm(worst_cmd)} | {worst} |"
                 )
     return "\n".join(out) + "\n"
 
