@@ -357,7 +357,8 @@ class TargetFrame:
 
     ``chain_valid`` says per chain whether its target comes from joints tracked in this frame
     (with a good torso frame): a person whose head or legs are not seen can still move the
-    robot's arms. Empty means "as ``valid``" for every chain.
+    robot's arms. A joint that the jump guard held back (too fast) counts as tracked, at its held
+    value; a missing one does not. Empty means "as ``valid``" for every chain.
     """
 
     time: float
@@ -544,7 +545,11 @@ class Retargeter:
         pts = {c: points[k].copy() for k, c in enumerate(CHAINS)}
         left_minus_right = points[2] - points[3]
         offset = -left_minus_right if support == "left" else left_minus_right
-        fresh = accepted[self._chain_idx].all(axis=1) & ok & chain_seen
+        # a chain is tracked when all its joints are in this frame's input: a joint that the
+        # guard held back for its speed is still tracked, at its held value (as in
+        # :func:`retarget`); holding the whole chain's previous target instead froze the target
+        # for that frame and then jumped it by two frames' motion
+        fresh = ok_in[self._chain_idx].all(axis=1) & ok & chain_seen
         chain_valid = {c: bool(torso_ok and fresh[k]) for k, c in enumerate(CHAINS)}
         return TargetFrame(t, pts, support, flags == 0, int(flags), offset, chain_valid)
 

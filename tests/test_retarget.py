@@ -264,6 +264,21 @@ def test_streaming_equals_batch() -> None:
         np.testing.assert_allclose(np.stack([f.foot_offset for f in frames]), batch.foot_offset, atol=1e-12)
 
 
+def test_a_joint_held_for_its_speed_leaves_its_chain_tracked_a_missing_one_does_not() -> None:
+    m = _glitchy()
+    r = Retargeter(filter=None)
+    frames = [r.update(f) for f in m.frames()]
+    batch = retarget(m, filter=None)
+    # frame 80: the left hand jumped and was held; the arm goes on from the held hand (the batch's
+    # point), not from the previous frame's target (frozen, then a jump of two frames' motion)
+    assert frames[80].flags & Flag.JUMP and frames[80].is_chain_valid("LArm")
+    np.testing.assert_allclose(frames[80].points["LArm"], batch.points["LArm"][80], atol=1e-12)
+    # frames 40-49: the right hand is missing: that arm is not tracked (it holds its target)
+    assert not any(f.is_chain_valid("RArm") for f in frames[40:50])
+    assert all(f.is_chain_valid("LArm") for f in frames[40:50])
+    assert not any(f.is_chain_valid("LLeg") for f in frames[100:104])
+
+
 def test_streaming_handles_missing_everything_first() -> None:
     r = Retargeter()
     from naoteleop.skeleton import SkeletonFrame
