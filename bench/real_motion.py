@@ -1,7 +1,7 @@
 """Real motion, followed safely: every corpus clip on both simulated backends with every solver.
 
     .venv/bin/python bench/real_motion.py [--write] [--clips NAME ...] [--backends kinematic mujoco]
-        [--solvers dq matrix] [--jobs 2]
+        [--solvers dq matrix] [--jobs 2] [--table-only]
 
 The corpus is ``data/corpus`` (``bench/make_corpus.py`` builds it; ``corpus.json`` lists the
 clips and which are held out). Per clip the raw arm targets (batch :func:`retarget.retarget`,
@@ -221,7 +221,8 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 def summary(rows: list[dict[str, Any]]) -> str:
     out = ["| set | backend | solver | clips | falls | worst arm max vs ref [mm] | at the command [mm] "
-           "| worst lift latency [s] |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+           "| lifts made / the person's | worst latency of those [s] |",
+           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for held in (False, True):
         for backend in sorted({r["backend"] for r in rows}):
             for solver in sorted({r["solver"] for r in rows}):
@@ -233,12 +234,14 @@ def summary(rows: list[dict[str, Any]]) -> str:
                 if not sel:
                     continue
                 lat = [x for r in sel for x in r["lift_latency_s"]]
-                worst = "-" if not lat else ("miss" if None in lat else f"{max(lat):.2f}")
+                made = [x for x in lat if x is not None]
+                worst = f"{max(made):.2f}" if made else "-"
                 worst_err = max((r["arm_ref_max_m"] or 0.0) for r in sel)
                 worst_cmd = max((r.get("arm_cmd_ref_max_m") or 0.0) for r in sel)
                 out.append(
                     f"| {'held out' if held else 'tuning'} | {backend} | {solver} | {len(sel)} "
-                    f"| {sum(r['fell'] for r in sel)} | {_mm(worst_err)} | {_mm(worst_cmd)} | {worst} |"
+                    f"| {sum(r['fell'] for r in sel)} | {_mm(worst_err)} | {_mm(worst_cmd)} "
+                    f"| {len(made)} / {len(lat)} | {worst} |"
                 )
     return "\n".join(out) + "\n"
 
@@ -251,15 +254,23 @@ def main() -> None:
     parser.add_argument("--solvers", nargs="*", default=None)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--ref-stride", type=int, default=3, help="reference on every k-th frame")
+    parser.add_argument(
+        "--table-only", action="store_true",
+        help="rebuild the tables from bench/results/real_motion.json (no run; with --write, the .md only)",
+    )  # fmt: skip
     args = parser.parse_args()
     index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
     clips = [c for c in index if not args.clips or c["name"] in args.clips]
     solvers = args.solvers or list(solver_list())
     t0 = time.perf_counter()
     jobs = max(1, min(args.jobs, 2))
-    with ProcessPoolExecutor(jobs) as pool:
-        futures = [pool.submit(run_clip, c, args.backends, solvers, args.ref_stride) for c in clips]
-        rows = [r for f in futures for r in f.result()]
+    if args.table_only:
+        rows = json.loads((RESULTS / "real_motion.json").read_text())["runs"]
+        rows = [r for r in rows if r["clip"] in {c["name"] for c in clips}]
+    else:
+        with ProcessPoolExecutor(jobs) as pool:
+            futures = [pool.submit(run_clip, c, args.backends, solvers, args.ref_stride) for c in clips]
+            rows = [r for f in futures for r in f.result()]
     tuning = [r for r in rows if not r["held_out"]]
     held = [r for r in rows if r["held_out"]]
     md = (
@@ -269,7 +280,9 @@ def main() -> None:
         + ("\n**Held-out clips** (never tuned on)\n\n" + table(held) if held else "")
     )  # fmt: skip
     print(md)
-    if args.write:
+    if args.write and args.table_only:
+        (RESULTS / "real_motion.md").write_text(md)
+    elif args.write:
         RESULTS.mkdir(parents=True, exist_ok=True)
         meta = {
             "date": datetime.now(UTC).isoformat(timespec="seconds"),
