@@ -71,7 +71,7 @@ bench: install
 # then bench/render.py copies the tables into the READMEs' <!-- bench:NAME --> regions.
 # Add a script here as `name.py` (run with --write); `make render` only copies the tables.
 BENCH_WRITE := run.py retarget_bench.py sim_bench.py naoqi_latency.py experiments_table.py \
-  hostile_files.py teleop_bench.py wb_bench.py real_motion.py arm_speed_bound.py view_bench.py \
+  hostile_files.py teleop_bench.py wb_bench.py real_motion.py arm_speed_bound.py servo_sensitivity.py view_bench.py \
   camera_scale.py camera_filter.py camera_latency.py
 figures: install
 	for script in $(BENCH_WRITE); do $(PY) bench/$$script --write || exit 1; done

@@ -1,0 +1,118 @@
+"""Does "no fall" hold when the NAO's servos are not the simulated ones?
+
+    .venv/bin/python bench/servo_sensitivity.py [--write] [--clips NAME ...] [--solver dq] [--jobs 2]
+
+The corpus runs (``bench/real_motion.py``) show no fall on the MuJoCo NAO, whose joints are
+position actuators with the gains of ``robots/mujoco_model.py`` (legs kp 150 N m/rad, kv 3 N m
+s/rad; arms kp 15, kv 0.3). Those gains are estimates, and a real NAO's servos differ. This
+script runs every corpus clip on the MuJoCo NAO with the servo gains changed, one variant at a
+time (the controller unchanged), and counts the falls and the worst arm error against the
+controller's own targets. Writes ``bench/results/servo_sensitivity.{json,md}`` with ``--write``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CORPUS = ROOT / "data" / "corpus"
+RESULTS = ROOT / "bench" / "results"
+
+VARIANTS: dict[str, dict[str, float]] = {
+    "as simulated": {},
+    "legs kp x0.7": {"leg_kp": 0.7},
+    "legs kp x1.5": {"leg_kp": 1.5},
+    "legs kv x0.5": {"leg_kv": 0.5},
+    "legs kv x2": {"leg_kv": 2.0},
+    "arms kp x0.7": {"arm_kp": 0.7},
+}
+"""Each variant's factors on the model's gains (``MujocoRobot`` keyword -> factor)."""
+
+
+def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
+    from naoteleop import controller, sources
+    from naoteleop.robots import mujoco_model
+    from naoteleop.robots.mujoco_sim import MujocoRobot
+
+    nominal = {
+        "leg_kp": mujoco_model.LEG_KP, "arm_kp": mujoco_model.ARM_KP,
+        "leg_kv": mujoco_model.LEG_KV, "arm_kv": mujoco_model.ARM_KV,
+    }  # fmt: skip
+    motion = sources.load(str(CORPUS / clip["file"]))
+    rows = []
+    for variant, factors in VARIANTS.items():
+        gains = {k: v * factors.get(k, 1.0) for k, v in nominal.items()}
+        log = controller.run(motion, MujocoRobot(**gains), controller.ControllerConfig(solver=solver))
+        metrics = controller.run_metrics(log)
+        tracking = {c: np.all(np.isfinite(log.targets[c]), axis=1) for c in ("LArm", "RArm")}
+        own = [np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking[c]] for c in tracking]
+        errors = np.concatenate(own)
+        rows.append(
+            {
+                "clip": clip["name"], "held_out": clip["held_out"], "variant": variant, "gains": gains,
+                "fell": bool(metrics.get("fell")), "max_tilt_deg": metrics.get("max_torso_tilt_deg"),
+                "arm_own_max_m": float(errors.max()) if len(errors) else None,
+            }
+        )  # fmt: skip
+        print(f"{clip['name']} {variant}: fell={rows[-1]['fell']}", file=sys.stderr, flush=True)
+    return rows
+
+
+def table(rows: list[dict[str, Any]], solver: str) -> str:
+    out = [
+        f"Every corpus clip on the MuJoCo NAO (solver `{solver}`) with the servo gains changed, one "
+        "variant at a time; the controller is unchanged.\n",
+        "| servos | clips | falls | clips that fell | worst arm error vs own targets [mm] |",
+        "|---|---|---|---|---|",
+    ]
+    for variant in VARIANTS:
+        sel = [r for r in rows if r["variant"] == variant]
+        fell = [r["clip"] + (" (held out)" if r["held_out"] else "") for r in sel if r["fell"]]
+        worst = max((r["arm_own_max_m"] or 0.0) for r in sel)
+        out.append(
+            f"| {variant} | {len(sel)} | {len(fell)} | {', '.join(fell) or '-'} | {1000 * worst:.0f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--write", action="store_true", help="write bench/results/servo_sensitivity.{json,md}"
+    )
+    parser.add_argument("--clips", nargs="*")
+    parser.add_argument("--solver", default="dq")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
+    clips = [c for c in index if not args.clips or c["name"] in args.clips]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max(1, min(args.jobs, 2))) as pool:
+        futures = [pool.submit(run_clip, c, args.solver) for c in clips]
+        rows = [r for f in futures for r in f.result()]
+    md = table(rows, args.solver)
+    print(md)
+    if args.write:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "date": datetime.now(UTC).isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {platform.python_version()}, 2 shared cores",
+            "solver": args.solver, "wall_s": time.perf_counter() - t0,
+        }  # fmt: skip
+        data = {"meta": meta, "runs": rows}
+        (RESULTS / "servo_sensitivity.json").write_text(json.dumps(data, indent=1) + "\n")
+        (RESULTS / "servo_sensitivity.md").write_text(md)
+
+
+if __name__ == "__main__":
+    main()
