@@ -14,19 +14,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import figures  # bench/figures.py: --write
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 CORPUS = ROOT / "data" / "corpus"
-RESULTS = ROOT / "bench" / "results"
 
 VARIANTS: dict[str, dict[str, float]] = {
     "as simulated": {},
@@ -96,22 +94,15 @@ def main() -> None:
     args = parser.parse_args()
     index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
     clips = [c for c in index if not args.clips or c["name"] in args.clips]
-    t0 = time.perf_counter()
+    started, t0 = figures.now(), time.perf_counter()
     with ProcessPoolExecutor(max(1, min(args.jobs, 2))) as pool:
         futures = [pool.submit(run_clip, c, args.solver) for c in clips]
         rows = [r for f in futures for r in f.result()]
     md = table(rows, args.solver)
     print(md)
     if args.write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        meta = {
-            "date": datetime.now(UTC).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {platform.python_version()}, 2 shared cores",
-            "solver": args.solver, "wall_s": time.perf_counter() - t0,
-        }  # fmt: skip
-        data = {"meta": meta, "runs": rows}
-        (RESULTS / "servo_sensitivity.json").write_text(json.dumps(data, indent=1) + "\n")
-        (RESULTS / "servo_sensitivity.md").write_text(md)
+        raw = {"solver": args.solver, "wall_s": time.perf_counter() - t0, "runs": rows}
+        figures.write("servo_sensitivity", raw, md, started=started)
 
 
 if __name__ == "__main__":
