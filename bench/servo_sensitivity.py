@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import figures  # bench/figures.py: --write
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 CORPUS = ROOT / "data" / "corpus"
@@ -52,14 +51,12 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
         gains = {k: v * factors.get(k, 1.0) for k, v in nominal.items()}
         log = controller.run(motion, MujocoRobot(**gains), controller.ControllerConfig(solver=solver))
         metrics = controller.run_metrics(log)
-        tracking = {c: np.all(np.isfinite(log.targets[c]), axis=1) for c in ("LArm", "RArm")}
-        own = [np.linalg.norm(log.reached[c] - log.targets[c], axis=1)[tracking[c]] for c in tracking]
-        errors = np.concatenate(own)
+        arms = [metrics["chains"][c]["max_error_m"] for c in ("LArm", "RArm")]  # against own targets
         rows.append(
             {
                 "clip": clip["name"], "held_out": clip["held_out"], "variant": variant, "gains": gains,
                 "fell": bool(metrics.get("fell")), "max_tilt_deg": metrics.get("max_torso_tilt_deg"),
-                "arm_own_max_m": float(errors.max()) if len(errors) else None,
+                "arm_own_max_m": max((e for e in arms if e is not None), default=None),
             }
         )  # fmt: skip
         print(f"{clip['name']} {variant}: fell={rows[-1]['fell']}", file=sys.stderr, flush=True)
