@@ -44,6 +44,13 @@ def machine() -> dict[str, Any]:
             text=True,
             check=False,
         ).stdout.strip()
+        changed = subprocess.run(  # the project's sources differ from that commit: say so
+            ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no", "--",
+             "naoteleop", "bench", "tests", ":(exclude)bench/results"],
+            capture_output=True, text=True, check=False,
+        ).stdout.strip()  # fmt: skip
+        if commit and changed:
+            commit += " + uncommitted changes"
     except OSError:
         commit = ""
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3

@@ -29,11 +29,15 @@ VARIANTS: dict[str, dict[str, float]] = {
     "as simulated": {},
     "legs kp x0.7": {"leg_kp": 0.7},
     "legs kp x1.5": {"leg_kp": 1.5},
+    "legs kp x2": {"leg_kp": 2.0},
     "legs kv x0.5": {"leg_kv": 0.5},
+    "legs kv x0.3": {"leg_kv": 0.3},
     "legs kv x2": {"leg_kv": 2.0},
     "arms kp x0.7": {"arm_kp": 0.7},
 }
-"""Each variant's factors on the model's gains (``MujocoRobot`` keyword -> factor)."""
+"""Each variant's factors on the model's gains (``MujocoRobot`` keyword -> factor). The balance's
+``double_tilt_p_gain`` was chosen against legs kp x1.5 and kv x0.5 on the tuning clips; kp x2 and
+kv x0.3 were added after, as a check beyond what it was chosen on."""
 
 
 def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:

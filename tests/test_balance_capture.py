@@ -127,3 +127,21 @@ def test_cmu_01_01_jumps_end_standing() -> None:
     metrics, _, torso_z = _mujoco_run(motion, solver="dq")
     assert metrics["fell"] is False, metrics.get("fall_reason")
     assert torso_z > 0.28
+
+
+@pytest.mark.parametrize("servo", [{"leg_kp": 1.5 * 150.0}, {"leg_kv": 0.5 * 3.0}])
+def test_fast_jumps_end_standing_with_other_leg_servos(servo: dict[str, float]) -> None:
+    """CMU 01_01 at twice its speed (the corpus' mixamo_01_01_fast) on a MuJoCo NAO whose leg
+    servos are 1.5x stiffer or half as damped as the model's: a real NAO's servos are not the
+    simulated ones. With the soles giving way to the rocking on both feet only as much as on one
+    (``double_tilt_p_gain`` = ``tilt_p_gain`` = -0.5), the rocking grew over four swings and tipped
+    it over (at 5.2 s and 4.3 s); with the default -0.7 it ends standing."""
+    from naoteleop.robots import mujoco_model
+    from naoteleop.robots.mujoco_sim import MujocoRobot
+
+    assert (mujoco_model.LEG_KP, mujoco_model.LEG_KV) == (150.0, 3.0)  # the factors above
+    motion = load(str(ROOT / "data" / "corpus" / "mixamo_01_01_fast.bvh"))
+    robot = MujocoRobot(**servo)
+    metrics = controller.run_metrics(controller.run(motion, robot, controller.ControllerConfig(solver="dq")))
+    assert metrics["fell"] is False, metrics.get("fall_reason")
+    assert float(robot.data.xpos[robot.model.body("torso").id][2]) > 0.28

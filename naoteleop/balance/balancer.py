@@ -184,7 +184,15 @@ class Balancer:
             the soles' goal) for this tick only. Negative: the soles give way with the robot's
             rocking instead of being driven flat against it (-0.5 kept the MuJoCo NAO standing
             through CMU 01_01's jumps and a punching clip; +0.5 made every fall earlier; -2
-            oscillates) [1].
+            oscillates) [1]. This one acts on one foot (phases ``"single"``, ``"land"``).
+        double_tilt_p_gain: ``"capture"``: the same on both feet (``"stand"``, ``"shift"``,
+            ``"recenter"``). With -0.5 there as well, CMU 01_01's jumps at 2x speed rocked the
+            MuJoCo NAO over (double support, the tilt growing over four 0.5 s swings) once its
+            leg servos were 1.5x stiffer or half as damped (``bench/servo_sensitivity.py``).
+            -0.7 kept it standing with legs kp x0.7-2 and kv x0.3-2 on every corpus clip; -0.65
+            fell with kp x2 and kv x0.3; -0.8 doubled the arm error of CMU 01_01 as simulated
+            (RMS 8 -> 17 mm: the robot rocks more, the tilt safety slows the arms); on one
+            foot, -0.65 let the one-leg stand fall with half the leg damping [1].
         press_m: ``"capture"``: a landing foot back in place but not on the floor (the robot
             tipped over the support sole's outer edge) goes on down, up to this far below its
             nominal place, at ``emergency_speed_mps`` [m].
@@ -242,6 +250,7 @@ class Balancer:
         settle_tilt_rad: float = 0.02,
         press_m: float = 0.03,
         tilt_p_gain: float = -0.5,
+        double_tilt_p_gain: float = -0.7,
     ) -> None:
         self.solver: ik.Method = ik.check_solver(solver)
         if method not in METHODS:
@@ -272,6 +281,7 @@ class Balancer:
         self.settle_tilt_rad = float(settle_tilt_rad)
         self.press_m = float(press_m)
         self.tilt_p_gain = float(tilt_p_gain)
+        self.double_tilt_p_gain = float(double_tilt_p_gain)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -496,7 +506,7 @@ class Balancer:
             tx = min(max(tx + k * (self.tilt0[0] - tilt[0]), -bound), bound)
             ty = min(max(ty + k * (self.tilt0[1] - tilt[1]), -bound), bound)
             self.tilt_correction = np.array([tx, ty])
-            kp = self.tilt_p_gain if capture else 0.0
+            kp = 0.0 if not capture else self.double_tilt_p_gain if support == "double" else self.tilt_p_gain
             self._tilt_p = (kp * (self.tilt0[0] - tilt[0]), kp * (self.tilt0[1] - tilt[1]))
 
         R_goal = self._ground_torso_goal_rows()
