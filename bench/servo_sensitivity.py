@@ -1,6 +1,6 @@
 """Does "no fall" hold when the NAO's servos are not the simulated ones?
 
-    .venv/bin/python bench/servo_sensitivity.py [--write] [--clips NAME ...] [--solver dq] [--jobs 2]
+    .venv/bin/python bench/servo_sensitivity.py [--write] [--clips NAME ...] [--solvers dq matrix] [--jobs 2]
 
 The corpus runs (``bench/real_motion.py``) show no fall on the MuJoCo NAO, whose joints are
 position actuators with the gains of ``robots/mujoco_model.py`` (legs kp 150 N m/rad, kv 3 N m
@@ -58,25 +58,26 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
         arms = [metrics["chains"][c]["max_error_m"] for c in ("LArm", "RArm")]  # against own targets
         rows.append(
             {
-                "clip": clip["name"], "held_out": clip["held_out"], "variant": variant, "gains": gains,
+                "clip": clip["name"], "held_out": clip["held_out"], "solver": solver, "variant": variant,
+                "gains": gains,
                 "fell": bool(metrics.get("fell")), "max_tilt_deg": metrics.get("max_torso_tilt_deg"),
                 "arm_own_max_m": max((e for e in arms if e is not None), default=None),
             }
         )  # fmt: skip
-        print(f"{clip['name']} {variant}: fell={rows[-1]['fell']}", file=sys.stderr, flush=True)
+        print(f"{clip['name']} {solver} {variant}: fell={rows[-1]['fell']}", file=sys.stderr, flush=True)
     return rows
 
 
-def table(rows: list[dict[str, Any]], solver: str) -> str:
+def table(rows: list[dict[str, Any]], solvers: list[str]) -> str:
     out = [
-        f"Every corpus clip on the MuJoCo NAO (solver `{solver}`) with the servo gains changed, one "
-        "variant at a time; the controller is unchanged.\n",
-        "| servos | clips | falls | clips that fell | worst arm error vs own targets [mm] |",
+        f"Every corpus clip on the MuJoCo NAO (solvers {', '.join(f'`{s}`' for s in solvers)}) with "
+        "the servo gains changed, one variant at a time; the controller is unchanged.\n",
+        "| servos | runs | falls | runs that fell | worst arm error vs own targets [mm] |",
         "|---|---|---|---|---|",
     ]
     for variant in VARIANTS:
         sel = [r for r in rows if r["variant"] == variant]
-        fell = [r["clip"] + (" (held out)" if r["held_out"] else "") for r in sel if r["fell"]]
+        fell = [f"{r['clip']}{' (held out)' * r['held_out']} {r['solver']}" for r in sel if r["fell"]]
         worst = max((r["arm_own_max_m"] or 0.0) for r in sel)
         out.append(
             f"| {variant} | {len(sel)} | {len(fell)} | {', '.join(fell) or '-'} | {1000 * worst:.0f} |"
@@ -90,19 +91,19 @@ def main() -> None:
         "--write", action="store_true", help="write bench/results/servo_sensitivity.{json,md}"
     )
     parser.add_argument("--clips", nargs="*")
-    parser.add_argument("--solver", default="dq")
+    parser.add_argument("--solvers", nargs="+", default=["dq", "matrix"])
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     index = json.loads((CORPUS / "corpus.json").read_text())["clips"]
     clips = [c for c in index if not args.clips or c["name"] in args.clips]
     started, t0 = figures.now(), time.perf_counter()
     with ProcessPoolExecutor(max(1, min(args.jobs, 2))) as pool:
-        futures = [pool.submit(run_clip, c, args.solver) for c in clips]
+        futures = [pool.submit(run_clip, c, s) for c in clips for s in args.solvers]
         rows = [r for f in futures for r in f.result()]
-    md = table(rows, args.solver)
+    md = table(rows, args.solvers)
     print(md)
     if args.write:
-        raw = {"solver": args.solver, "wall_s": time.perf_counter() - t0, "runs": rows}
+        raw = {"solvers": args.solvers, "wall_s": time.perf_counter() - t0, "runs": rows}
         figures.write("servo_sensitivity", raw, md, started=started)
 
 
