@@ -46,7 +46,7 @@ def machine() -> dict[str, Any]:
         ).stdout.strip()
         changed = subprocess.run(  # the project's sources differ from that commit: say so
             ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no", "--",
-             "naoteleop", "bench", "tests", ":(exclude)bench/results"],
+             "naoteleop", "tests", "bench/*.py"],
             capture_output=True, text=True, check=False,
         ).stdout.strip()  # fmt: skip
         if commit and changed:
