@@ -191,8 +191,10 @@ class Balancer:
             leg servos were 1.5x stiffer or half as damped (``bench/servo_sensitivity.py``).
             -0.7 kept it standing with legs kp x0.7-2 and kv x0.3-2 on every corpus clip; -0.65
             fell with kp x2 and kv x0.3; -0.8 doubled the arm error of CMU 01_01 as simulated
-            (RMS 8 -> 17 mm: the robot rocks more, the tilt safety slows the arms); on one
-            foot, -0.65 let the one-leg stand fall with half the leg damping [1].
+            (RMS 8 -> 17 mm: the robot rocks more, the tilt safety slows the arms). The two
+            differ because -0.8 on one foot as well let the one-leg stand (corpus
+            ``biped_one_leg``) fall as simulated, and -0.8 on both feet with -0.5 on one did not
+            [1].
         press_m: ``"capture"``: a landing foot back in place but not on the floor (the robot
             tipped over the support sole's outer edge) goes on down, up to this far below its
             nominal place, at ``emergency_speed_mps`` [m].
