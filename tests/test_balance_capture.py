@@ -34,11 +34,14 @@ def _person_lift_s(motion: Motion) -> float:
     return float(times[np.argmax(dz > 0.05 * leg)])
 
 
-def _mujoco_run(motion: Motion, **config: Any) -> tuple[dict[str, Any], list[tuple[float, float]], float]:
-    """(metrics, [(t, MuJoCo's right sole height [m])] per tick, the torso's height at the end [m])."""
+def _mujoco_run(
+    motion: Motion, servo: dict[str, float] | None = None, **config: Any
+) -> tuple[dict[str, Any], list[tuple[float, float]], float]:
+    """(metrics, [(t, MuJoCo's right sole height [m])] per tick, the torso's height at the end [m]);
+    ``servo``: :class:`MujocoRobot` gain keywords (``leg_kp`` ...) other than the model's."""
     from naoteleop.robots.mujoco_sim import MujocoRobot
 
-    robot = MujocoRobot()
+    robot = MujocoRobot(**(servo or {}))
     heights: list[tuple[float, float]] = []
 
     def watch(event: controller.TickEvent) -> None:
@@ -137,11 +140,9 @@ def test_fast_jumps_end_standing_with_other_leg_servos(servo: dict[str, float]) 
     (``double_tilt_p_gain`` = ``tilt_p_gain`` = -0.5), the rocking grew over four swings and tipped
     it over (at 5.2 s and 4.3 s); with the default -0.7 it ends standing."""
     from naoteleop.robots import mujoco_model
-    from naoteleop.robots.mujoco_sim import MujocoRobot
 
     assert (mujoco_model.LEG_KP, mujoco_model.LEG_KV) == (150.0, 3.0)  # the factors above
     motion = load(str(ROOT / "data" / "corpus" / "mixamo_01_01_fast.bvh"))
-    robot = MujocoRobot(**servo)
-    metrics = controller.run_metrics(controller.run(motion, robot, controller.ControllerConfig(solver="dq")))
+    metrics, _, torso_z = _mujoco_run(motion, servo, solver="dq")
     assert metrics["fell"] is False, metrics.get("fall_reason")
-    assert float(robot.data.xpos[robot.model.body("torso").id][2]) > 0.28
+    assert torso_z > 0.28
