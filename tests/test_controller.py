@@ -94,9 +94,12 @@ def test_tracking_loss_holds_then_eases_to_the_safe_posture() -> None:
     )
     t_lost = motion.times[start] - motion.times[0]
     i_lost = int(np.searchsorted(log.times, t_lost))
-    held = log.commanded[i_lost : i_lost + 40]  # within the 0.5 s timeout: hold
+    # tracking goes on for 1.5 frame periods (30 Hz) after the last frame, then within the 0.5 s
+    # timeout: hold (the arm's posture, not a step)
+    i_hold = int(np.searchsorted(log.times, t_lost + 1.5 / 30.0 + 0.01))
+    held = log.commanded[i_hold : i_lost + 40]
     arm = [controller.JOINT_NAMES.index(n) for n in nao.joint_names("RArm")]
-    assert np.ptp(held[:, arm], axis=0).max() < 0.02
+    assert np.ptp(held[:, arm], axis=0).max() < 1e-9
     safe = np.array([controller.SAFE_POSTURE[n] for n in controller.JOINT_NAMES])
     distance = np.abs(log.commanded[:, arm] - safe[arm]).max(axis=1)
     assert distance[-1] < 0.5 * distance[i_lost]  # easing toward the safe posture

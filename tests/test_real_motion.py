@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -237,13 +238,53 @@ def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     import urdf_reference as urdf
 
     motion = _excerpt("cmu_131_03", 1.2, 2.6)
-    law_alone, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(catch_up_m=0.0))
-    caught_up, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
+    on_line = controller.ControllerConfig(look_ahead=False)  # the tick's own step, no plan
+    law_alone, _ = _arm_errors_against_reference(motion, replace(on_line, catch_up_m=0.0))
+    caught_up, commands = _arm_errors_against_reference(motion, on_line)
     assert law_alone > 0.15, law_alone
     assert caught_up < 0.075, caught_up
     joints, _ = urdf.load()
     speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
     assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+
+
+def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
+    """lr_punches at 4-6 s (another rig, punches at 2-4 m/s): on line, the right arm ends a punch
+    more than 75 mm behind the independent reference; planned with the clip in view
+    (:mod:`naoteleop.controller.lookahead`, the default for a clip), within 60 mm, and every
+    command step still within the URDF's velocity limits."""
+    import urdf_reference as urdf
+
+    motion = _excerpt("lr_punches", 4.0, 6.0)
+    on_line, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(look_ahead=False))
+    planned, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
+    assert on_line > 0.075, on_line
+    assert planned < 0.06, planned
+    joints, _ = urdf.load()
+    speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
+    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+
+
+def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
+    """:func:`lookahead.plan_arm` on a step of the right hand's target between two postures'
+    hands (URDF kinematics) too far apart for one tick: far from the step the plan is the target;
+    before it, the plan has already left the first point toward the second, by at most half the
+    way; after it, the plan is the new target."""
+    import reach_reference as ref
+
+    from naoteleop.controller import lookahead
+
+    q_a = np.array([1.2, -0.3, 0.5, 0.6, 0.0])
+    q_b = np.array([-0.6, -0.9, 1.2, 1.0, 0.4])
+    a, b = (ref.gripper_positions("RArm", q)[0] for q in (q_a, q_b))
+    goals = np.vstack([np.tile(a, (100, 1)), np.tile(b, (100, 1))])
+    max_step = np.full(5, 0.05)  # [rad] a tick
+    plan = lookahead.plan_arm("RArm", goals, q_b, max_step)
+    assert plan.shape == goals.shape
+    np.testing.assert_allclose(plan[:40], goals[:40], atol=1e-3)
+    np.testing.assert_allclose(plan[100:], goals[100:], atol=1e-3)
+    lead = np.linalg.norm(plan[99] - a)
+    assert 0.01 < lead < 0.5 * np.linalg.norm(b - a), lead
 
 
 def test_the_capture_safety_slows_only_the_arm_motion_that_moves_the_com_toward_the_edge() -> None:

@@ -252,6 +252,12 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
         "--no-feed-forward", action="store_true", help="drop the target-velocity term (the seed's choice)"
     )
     p.add_argument(
+        "--no-look-ahead",
+        action="store_true",
+        help="from a file, do not plan the arms with the clip's next moves in view (dq/matrix: an arm "
+        "too slow for the person otherwise starts its move early)",
+    )
+    p.add_argument(
         "--url",
         default=None,
         metavar="URL",

@@ -52,6 +52,7 @@ def controller_config(args: argparse.Namespace) -> ControllerConfig:
         feed_forward=not args.no_feed_forward,
         balance=not args.no_balance,
         mirror=args.mirror,
+        look_ahead=not getattr(args, "no_look_ahead", False),
     )
 
 
@@ -147,6 +148,8 @@ def teleoperate(
             on_tick=chained(viewed, live),
             log_dir=out / "timeseries",  # every tick, one .npy per column (numpy.load)
         )
+        if controller.plans_arms(motion, config) and not args.quiet and sys.stderr.isatty():  # as progress
+            print(f"{label}: planning the arms with the whole clip in view ...", file=sys.stderr, flush=True)
         log = controller.run(motion, robot, config, options)
     finally:
         if recorder is not None:

@@ -53,6 +53,7 @@ from naoteleop.controller.loop import (
     RunOptions,
     TickEvent,
     drive,
+    plans_arms,
     run,
     stop_safely,
 )
@@ -116,6 +117,7 @@ __all__ = [
     "drive",
     "fall_reason",
     "own_solver",
+    "plans_arms",
     "preset",
     "run",
     "run_metrics",

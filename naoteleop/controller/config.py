@@ -102,6 +102,10 @@ class ControllerConfig:
         catch_up_m: an arm farther than this [m] from its goal takes the step that its speed
             limits allow closest to the goal instead of the law's (``dq``/``matrix``;
             :meth:`Controller.catch_up`); 0 = the seed's law alone.
+        look_ahead: plan a clip's arm goals before the run with the whole clip in view
+            (:mod:`naoteleop.controller.lookahead`: an arm too slow for the person starts early);
+            ``dq``/``matrix`` on a :class:`~naoteleop.skeleton.Motion` only (a live source has no
+            future).
     """
 
     solver: Solver = "dq"
@@ -119,6 +123,7 @@ class ControllerConfig:
     pinv_ratio: float = ik.MATRIX_DAMPING_RATIO
     balance_method: str = "capture"
     catch_up_m: float = 0.03
+    look_ahead: bool = True
 
     def __post_init__(self) -> None:
         check_solver(self.solver)

@@ -15,7 +15,15 @@ import numpy as np
 
 from naoteleop import kinematics, nao, safety
 from naoteleop.balance.lifts import LiftMeter
-from naoteleop.controller.config import ARM_CHAINS, JOINT_NAMES, ROBOT_SOLVER, ControllerConfig, TickInfo
+from naoteleop.controller import lookahead
+from naoteleop.controller.config import (
+    ARM_CHAINS,
+    JOINT_NAMES,
+    ROBOT_SOLVER,
+    SAFE_POSTURE,
+    ControllerConfig,
+    TickInfo,
+)
 from naoteleop.controller.tick import NAN3, Controller
 from naoteleop.controller.watch import (
     FallWatch,
@@ -87,6 +95,9 @@ class TickEvent:
 
 MEASURED_LIMIT_TOLERANCE_RAD = safety.MEASURED_LIMIT_TOLERANCE_RAD
 
+LOOK_AHEAD_SOLVERS = ("dq", "matrix")
+"""The solvers whose arms follow a clip's look-ahead plan (:mod:`.lookahead`)."""
+
 
 class FrameFeed(Protocol):
     """A live skeleton source for :func:`run` (a camera, ...): frames arrive on their own clock,
@@ -139,6 +150,12 @@ def run(
         motion.stop()
 
 
+def plans_arms(motion: Motion | FrameFeed | None, config: ControllerConfig) -> bool:
+    """Whether :func:`run` plans the arms of ``motion`` ahead (:mod:`.lookahead`): a clip (not a
+    live feed), ``config.look_ahead`` on, a solver of :data:`LOOK_AHEAD_SOLVERS`."""
+    return isinstance(motion, Motion) and config.look_ahead and config.solver in LOOK_AHEAD_SOLVERS
+
+
 def _run(
     motion: Motion | None, feed: FrameFeed | None, robot: Robot, config: ControllerConfig, opts: RunOptions
 ) -> RunLog:
@@ -178,10 +195,23 @@ def _run(
     next_frame = 0
     last_progress = 0.0
     wall0 = time.perf_counter()
+    # planned before the robot wakes (a few seconds for a long clip: a real robot would stand
+    # waiting), from the safe posture: the ready phase takes the first frame's posture anyway
+    arm_plan = None
+    plan_s = 0.0  # [s] spent planning
+    if motion is not None and plans_arms(motion, config):
+        started = time.perf_counter()
+        try:
+            arm_plan = lookahead.plan_arms(motion, config, SAFE_POSTURE, n_ticks)
+        except BaseException:
+            robot.close()
+            raise
+        plan_s = time.perf_counter() - started
     try:
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.has_imu)
+        controller.arm_plan = arm_plan
         state = _get_ready(
             robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state, watch
         )
@@ -295,6 +325,8 @@ def _run(
         "preset": config.preset,
         "rate_hz": config.rate_hz,
         "feed_forward": config.feed_forward,
+        "look_ahead": arm_plan is not None,  # the arms followed a plan of the whole clip
+        "look_ahead_s": plan_s,
         "realtime": realtime,
         "wall_s": time.perf_counter() - wall0,
         **stats,

@@ -152,7 +152,7 @@ def run_metrics(log: RunLog) -> dict[str, Any]:
 
     keys = (
         "source", "backend", "solver", "gain", "damping", "leg_gain", "leg_damping", "preset", "rate_hz",
-        "feed_forward",
+        "feed_forward", "look_ahead", "look_ahead_s",
         "limit_violations", "velocity_violations", "fell", "max_foot_clearance_m", "dropped_frames",
         "lost_ticks", "eased_ticks", "tracked_fraction", "safety_interventions", "wall_s", "imitation_error",
         "fell_at_s", "fall_reason", "fall_phase", "skipped_leading_frames", "lift_latency_s",
