@@ -266,10 +266,11 @@ def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
 
 
 def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
-    """:func:`lookahead.plan_arm` on a step of the right hand's target between two postures'
-    hands (URDF kinematics) too far apart for one tick: far from the step the plan is the target;
-    before it, the plan has already left the first point toward the second, by at most half the
-    way; after it, the plan is the new target."""
+    """:func:`lookahead.plan_arm` and :func:`lookahead.aim` on a step of the right hand's target
+    between two postures' hands (URDF kinematics) too far apart for one tick: far from the step
+    the early hand is the target and the goal is the tick's own; before the step the early hand
+    has left the first point (at most one tick's joint travel from its last posture), and the
+    goal moves toward the second point, by less than half the way."""
     import reach_reference as ref
 
     from naoteleop.controller import lookahead
@@ -279,12 +280,17 @@ def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
     a, b = (ref.gripper_positions("RArm", q)[0] for q in (q_a, q_b))
     goals = np.vstack([np.tile(a, (100, 1)), np.tile(b, (100, 1))])
     max_step = np.full(5, 0.05)  # [rad] a tick
-    plan = lookahead.plan_arm("RArm", goals, q_b, max_step)
-    assert plan.shape == goals.shape
-    np.testing.assert_allclose(plan[:40], goals[:40], atol=1e-3)
-    np.testing.assert_allclose(plan[100:], goals[100:], atol=1e-3)
-    lead = np.linalg.norm(plan[99] - a)
-    assert 0.01 < lead < 0.5 * np.linalg.norm(b - a), lead
+    early = lookahead.plan_arm("RArm", goals, q_b, max_step)
+    assert early.shape == goals.shape
+    np.testing.assert_allclose(early[:40], goals[:40], atol=1e-3)
+    np.testing.assert_allclose(early[100:], goals[100:], atol=1e-3)
+    assert np.linalg.norm(early[99] - a) > 0.05
+    still, _ = lookahead.aim(a, np.zeros(3), early, 10, 0.01)
+    np.testing.assert_allclose(still, a, atol=1e-12)
+    led, velocity = lookahead.aim(a, np.zeros(3), early, 99, 0.01)
+    toward = (led - a) @ (b - a)
+    assert 0.0 < toward and np.linalg.norm(led - a) < 0.5 * np.linalg.norm(b - a)
+    assert np.all(np.isfinite(velocity))
 
 
 def test_the_capture_safety_slows_only_the_arm_motion_that_moves_the_com_toward_the_edge() -> None:

@@ -8,28 +8,35 @@ the whole lag behind (the best step the speed limits allow, each tick, ends 90-9
 mixamo_arm_swings and lr_punches: ``bench/arm_speed_bound.py``). Knowing the motion ahead, the
 arm can split that lag: some of it ahead before the move, the rest behind after it.
 
-The plan: a follower of the clip's reachable targets (the controller's own,
+The plan (:func:`plan_arms`): a follower of the clip's reachable targets (the controller's own,
 :meth:`Controller.reachable`, held from frame to frame over the ticks as the run holds them), run
 *backward* in time from the last one, each tick the posture within one tick's joint travel of
 the last closest to the target (:func:`follow`). It keeps up where it can and, where it cannot,
-it is ahead of the target: it arrives early. Each tick's goal is the target moved
-:data:`LOOK_AHEAD_LEAD` of the way toward that follower's hand, and the controller tracks it with
-its own law (the target velocity fed forward from the plan). Where the arm keeps up the backward
-follower is on the target and the goal is the target; before a fast move the goal starts moving
-toward it. For a step of height ``h`` (1-D, the arm at its full speed) the goal ramps up at
-``LOOK_AHEAD_LEAD`` of the arm's speed, the arm is ``LOOK_AHEAD_LEAD * h`` ahead when the step
-comes and ``(1 - LOOK_AHEAD_LEAD) * h`` behind after it: 0.5 would halve an isolated step's error,
-which no speed-limited motion beats. Measured on real motion (tuning clips, kinematic backend,
-dq, arm error max / RMS against the independent reference, mm): without the plan lr_punches
-74 / 20.9 and mixamo_arm_swings 87 / 26.2; with 0.2: 57 / 18.9 and 71 / 23.8; 0.3: 53 / 19.0
-and 72 / 24.0; 0.4: 53 / 20.2 and 71 / 26.1; 0.5: 65 / 21.8 and 73 / 30.0; 0.7: 91 / 26.5 and
-86 / 37.6. A person's fast moves come in trains, not isolated steps, and leading more put the
-arm off the target in between.
+it is ahead of the target: it arrives early. Each tick (:func:`aim`) then moves its goal, the
+frame's target carried forward as without a plan, :data:`LOOK_AHEAD_LEAD` of the way toward
+that early hand (less its first :data:`LOOK_AHEAD_DEADBAND_M`), and the target velocity it feeds
+forward toward the early hand's; the tick's law tracks that. Where the arm keeps up the early
+hand is on the target and so is the goal; before a move too fast for the arm the goal starts
+moving toward it. For a step of height ``h`` (1-D, the arm at its full speed) the goal ramps up
+at ``LOOK_AHEAD_LEAD`` of the arm's speed: the arm is ``LOOK_AHEAD_LEAD * h`` ahead when the
+step comes and ``(1 - LOOK_AHEAD_LEAD) * h`` behind after it (0.5 halves an isolated step's
+error, which no speed-limited motion beats). A person's fast moves come in trains, not isolated
+steps, and leading more put the arm off the target in between. Measured (tuning clips,
+kinematic backend, dq, arm error max / RMS against the independent reference, mm; lr_punches,
+mixamo_arm_swings): on line 74 / 20.9, 87 / 26.2; lead 0.3 62 / 18.1, 77 / 22.6; 0.45 51 / 18.2,
+84 / 23.1; 0.6 65 / 19.4, 86 / 27.8 (deadband 10 mm); 0.3 without the deadband 59 / 18.4,
+81 / 22.1.
 
-(Tried and dropped: the midpoint of the backward follower and a forward one, each tick, as the
-goal: the greedy forward follower was worse than the controller itself, 111-144 mm behind on
-mixamo_arm_swings against the controller's 87, and the midpoint of two arm postures in
-different branches was no posture near either.)
+Tried and dropped:
+
+* aiming at the planned point of the frame-held target (not carried forward), with its velocity
+  a difference across the frames' steps: kinematic maxima lower (53 and 72 mm above), but the
+  MuJoCo NAO's servos trailed the stepped goal, ``make demo``'s both-arms (dq) 7.0 / 16.8 ->
+  8.8 / 21.9 mm;
+* the midpoint of the backward follower and a forward one as the goal: the greedy forward
+  follower was worse than the controller itself (111-144 mm behind on mixamo_arm_swings against
+  the controller's 87), and the midpoint of two arm postures in different branches was no
+  posture near either.
 
 Only a clip can be planned (a live source has no future); :func:`naoteleop.controller.run` plans
 a :class:`~naoteleop.skeleton.Motion` when ``ControllerConfig.look_ahead`` is on and the solver is
@@ -51,8 +58,16 @@ from naoteleop.skeleton import Motion
 LOOK_AHEAD_LEAD = 0.3
 
 
-"""Each tick's planned goal is the reachable target moved this fraction of the way toward the
-backward follower's hand (:func:`plan_arm`)."""
+"""Each tick's goal moves this fraction of the way toward the early hand (:func:`aim`) ..."""
+
+
+LOOK_AHEAD_DEADBAND_M = 0.01
+
+
+"""... of the part of its distance from the target past this [m]: where the arm keeps up the
+early hand is within a frame's step of the target, and a goal moved by that made the servos of
+the MuJoCo NAO trail the seed's slow arm raises more (``make demo``'s both-arms, dq, max
+16.8 -> 18.9 mm; with this 16.7)."""
 
 
 LOOK_AHEAD_ITERATIONS = 8
@@ -77,13 +92,29 @@ def follow(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatAr
 
 
 def plan_arm(chain: str, goals: FloatArray, q_last: FloatArray, max_step: FloatArray) -> FloatArray:
-    """(K, 3) the planned goals [m, torso frame] of one arm for its reachable targets of the
-    ticks ``goals`` (K, 3): each moved :data:`LOOK_AHEAD_LEAD` of the way toward the hand of a
-    backward follower (:func:`follow` over the reversed ticks, from ``q_last`` (n,) [rad], a
-    posture reaching the last goal, at most ``max_step`` (n,) [rad] a tick)."""
+    """(K, 3) the early hands [m, torso frame] of one arm for its reachable targets of the ticks
+    ``goals`` (K, 3): a backward follower's (:func:`follow` over the reversed ticks, from
+    ``q_last`` (n,) [rad], a posture reaching the last goal, at most ``max_step`` (n,) [rad] a
+    tick); :func:`aim` takes each tick's goal toward them."""
     goals = np.asarray(goals, dtype=float)
-    backward = follow(chain, goals[::-1], q_last, max_step)[::-1]
-    return np.asarray(goals + LOOK_AHEAD_LEAD * (backward - goals))
+    return np.asarray(follow(chain, goals[::-1], q_last, max_step)[::-1])
+
+
+def aim(
+    goal: FloatArray, velocity: FloatArray, early: FloatArray, k: int, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """The goal (3,) [m] and its velocity (3,) [m/s] a tick aims for: the tick's own ``goal`` and
+    ``velocity`` (the frame's target carried forward, as without a plan) moved toward the early
+    hand of tick ``k`` (``early`` (K, 3), :func:`plan_arm`; the last one past its end) and its
+    velocity (a central difference over ``dt`` [s] ticks), by :data:`LOOK_AHEAD_LEAD` of the
+    part of their distance past :data:`LOOK_AHEAD_DEADBAND_M`."""
+    k = min(max(k, 0), len(early) - 1)
+    before, after = max(k - 1, 0), min(k + 1, len(early) - 1)
+    early_velocity = (early[after] - early[before]) / (max(after - before, 1) * dt)
+    ahead = early[k] - goal
+    apart = float(np.linalg.norm(ahead))  # [m]
+    weight = LOOK_AHEAD_LEAD * max(apart - LOOK_AHEAD_DEADBAND_M, 0.0) / max(apart, 1e-12)
+    return goal + weight * ahead, velocity + weight * (early_velocity - velocity)
 
 
 def tick_goals(
@@ -125,7 +156,7 @@ def tick_goals(
 def plan_arms(
     motion: Motion, config: ControllerConfig, initial_angles: Mapping[str, float], n_ticks: int
 ) -> dict[str, FloatArray] | None:
-    """{arm chain: (n_ticks, 3) planned goals [m, torso frame]} of a run of ``motion`` with
+    """{arm chain: (n_ticks, 3) early hands [m, torso frame]} of a run of ``motion`` with
     ``config`` from ``initial_angles`` {joint: rad}, tick ``k`` at ``k * config.dt`` from the
     first frame (:func:`plan_arm` on :func:`tick_goals`, each joint moving at most the
     controller's speed limit a tick), or None when no frame tracks both arms."""

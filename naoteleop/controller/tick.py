@@ -11,6 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from naoteleop import balance, geometry, ik, kinematics, nao, reach, safety, wholebody
+from naoteleop.controller import lookahead
 from naoteleop.controller.config import (
     ARM_CHAINS,
     JOINT_NAMES,
@@ -226,11 +227,10 @@ class Controller:
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal  # the reachable target (the logs' and the errors')
-                planned = self.planned(chain, t, lead) if mode == "track" else None
-                if planned is not None:  # a clip's look-ahead plan (:mod:`.lookahead`): aimed for
-                    _, v, goal = planned
-                else:
-                    goal = goal + v * lead
+                goal = goal + v * lead
+                if mode == "track" and self.arm_plan is not None:  # a clip's look-ahead plan
+                    k = round((t + lead) / cfg.dt)
+                    goal, v = lookahead.aim(goal, v, self.arm_plan[chain], k, cfg.dt)
                 hand_velocities[chain] = v
                 if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
                     desired[idx] = [measured[n] for n in nao.joint_names(chain)]
@@ -262,23 +262,6 @@ class Controller:
         self._balance(desired, info, state, measured, requested, swing_offset)
         self.q = self.safe_command(desired)
         return self.q.copy(), info
-
-    def planned(
-        self, chain: str, t: float, lead_s: float
-    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        """The look-ahead plan's goal of ``chain`` at run time ``t`` [s] (3,) [m, torso frame], its
-        velocity (3,) [m/s] and its goal ``lead_s`` [s] later (3,); None without a plan (a live
-        source, :attr:`arm_plan` None) or past its end."""
-        if self.arm_plan is None or chain not in self.arm_plan:
-            return None
-        plan = self.arm_plan[chain]
-        k = round(t / self.config.dt)
-        if not 0 <= k < len(plan):
-            return None
-        before, after = max(k - 1, 0), min(k + 1, len(plan) - 1)
-        velocity = (plan[after] - plan[before]) / (max(after - before, 1) * self.config.dt)
-        ahead = min(k + round(lead_s / self.config.dt), len(plan) - 1)
-        return plan[k].copy(), velocity, plan[ahead].copy()
 
     def arm_step(self, chain: str, goal: FloatArray, velocity: FloatArray, ahead_s: float) -> FloatArray:
         """(n,) the arm's next joint angles [rad] toward ``goal`` (3,) [m, torso frame] moving at
