@@ -289,8 +289,13 @@ def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
     np.testing.assert_allclose(still, a, atol=1e-12)
     led, velocity = lookahead.aim(a, np.zeros(3), early, 99, 0.01)
     toward = (led - a) @ (b - a)
-    assert 0.0 < toward and np.linalg.norm(led - a) < 0.5 * np.linalg.norm(b - a)
+    assert toward > 0.0 and np.linalg.norm(led - a) < 0.5 * np.linalg.norm(b - a)
     assert np.all(np.isfinite(velocity))
+    broken = early.copy()
+    broken[99] = np.nan  # a plan without this tick: the tick's own goal, never a NaN
+    same, same_velocity = lookahead.aim(a, np.ones(3), broken, 99, 0.01)
+    np.testing.assert_array_equal(same, a)
+    np.testing.assert_array_equal(same_velocity, np.ones(3))
 
 
 def test_the_capture_safety_slows_only_the_arm_motion_that_moves_the_com_toward_the_edge() -> None:

@@ -46,6 +46,7 @@ The logs' targets and the errors stay the reachable targets: the plan is how the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -113,6 +114,8 @@ def aim(
     early_velocity = (early[after] - early[before]) / (max(after - before, 1) * dt)
     ahead = early[k] - goal
     apart = float(np.linalg.norm(ahead))  # [m]
+    if not (math.isfinite(apart) and np.all(np.isfinite(early_velocity))):
+        return goal, velocity  # no plan for this tick: the on-line goal
     weight = LOOK_AHEAD_LEAD * max(apart - LOOK_AHEAD_DEADBAND_M, 0.0) / max(apart, 1e-12)
     return goal + weight * ahead, velocity + weight * (early_velocity - velocity)
 
