@@ -228,6 +228,16 @@ def _arm_errors_against_reference(
     return float(error.max()), log.commanded[:, arm]
 
 
+def _assert_within_urdf_speeds(commands: np.ndarray) -> None:
+    """Every step of the (N, 5) right-arm commands [rad], 0.01 s apart, within the URDF's
+    velocity limits."""
+    import urdf_reference as urdf
+
+    joints, _ = urdf.load()
+    speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
+    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+
+
 def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     """CMU 131_03 at 1.2-2.6 s: the right arm, fully bent in the corner of its ShoulderPitch,
     ShoulderRoll and ElbowRoll limits, is asked to reach up and out within 0.15 s. Against the
@@ -235,17 +245,13 @@ def test_an_arm_far_behind_takes_the_best_step_its_speed_limits_allow() -> None:
     with the catch-up step (the default) the arm stays within 75 mm (the capture-point safety
     slows the arms' motion toward the sole's edge in this hop: without the balance, 59 mm), and
     every command step is within the URDF's velocity limits."""
-    import urdf_reference as urdf
-
     motion = _excerpt("cmu_131_03", 1.2, 2.6)
     on_line = controller.ControllerConfig(look_ahead=False)  # the tick's own step, no plan
     law_alone, _ = _arm_errors_against_reference(motion, replace(on_line, catch_up_m=0.0))
     caught_up, commands = _arm_errors_against_reference(motion, on_line)
     assert law_alone > 0.15, law_alone
     assert caught_up < 0.075, caught_up
-    joints, _ = urdf.load()
-    speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
-    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+    _assert_within_urdf_speeds(commands)
 
 
 def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
@@ -253,24 +259,20 @@ def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
     more than 75 mm behind the independent reference; planned with the clip in view
     (:mod:`naoteleop.controller.lookahead`, the default for a clip), within 60 mm, and every
     command step still within the URDF's velocity limits."""
-    import urdf_reference as urdf
-
     motion = _excerpt("lr_punches", 4.0, 6.0)
     on_line, _ = _arm_errors_against_reference(motion, controller.ControllerConfig(look_ahead=False))
     planned, commands = _arm_errors_against_reference(motion, controller.ControllerConfig())
     assert on_line > 0.075, on_line
     assert planned < 0.06, planned
-    joints, _ = urdf.load()
-    speed = np.array([joints[n].velocity for n in nao.joint_names("RArm")])  # [rad/s], URDF's
-    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * 0.01 + 1e-9)
+    _assert_within_urdf_speeds(commands)
 
 
 def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
     """:func:`lookahead.plan_arm` and :func:`lookahead.aim` on a step of the right hand's target
     between two postures' hands (URDF kinematics) too far apart for one tick: far from the step
     the early hand is the target and the goal is the tick's own; before the step the early hand
-    has left the first point (at most one tick's joint travel from its last posture), and the
-    goal moves toward the second point, by less than half the way."""
+    has left the first point, and the goal moves toward the second point, by less than half the
+    way; a tick without a finite plan aims at its own goal."""
     import reach_reference as ref
 
     from naoteleop.controller import lookahead

@@ -72,8 +72,9 @@ class Controller:
         if self.balancer is not None:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
-        # {arm: (K, 3) [m, torso frame]} goals of ticks k = 0.. planned from a whole clip
-        # (:func:`naoteleop.controller.lookahead.plan_arms`), or None (live: the frames' targets)
+        # {arm: (K, 3) [m, torso frame]} early hands of ticks k = 0.. planned from a whole clip
+        # (:func:`naoteleop.controller.lookahead.plan_arms`; :func:`~.lookahead.aim`), or None
+        # (a live feed: the arms follow on line)
         self.arm_plan: dict[str, FloatArray] | None = None
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}  # the closest points'
