@@ -51,8 +51,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from naoteleop import nao, reach, safety
-from naoteleop.controller.config import ARM_CHAINS, JOINT_NAMES, ControllerConfig
+from naoteleop import nao, reach
+from naoteleop.controller.config import ARM_CHAINS, ControllerConfig
 from naoteleop.nao import FloatArray
 from naoteleop.skeleton import Motion
 
@@ -122,14 +122,14 @@ def aim(
 
 def tick_goals(
     motion: Motion, config: ControllerConfig, initial_angles: Mapping[str, float], n_ticks: int
-) -> tuple[dict[str, FloatArray], dict[str, FloatArray]] | None:
+) -> tuple[dict[str, FloatArray], dict[str, FloatArray], dict[str, FloatArray]] | None:
     """The arms' reachable targets of every tick, as a run's controller computes them: a planning
     :class:`Controller` (no robot) takes, at tick ``k`` (``k * config.dt`` from the first frame),
     the freshest frame of ``motion`` not later than it, as :func:`naoteleop.controller.run` does,
     its arms kept at their closest points' postures (where the next frame's search starts from in
     a run that keeps up). Returns ({arm: (n_ticks, 3) [m, torso frame]}, {arm: (n,) the posture
-    [rad] of the last target}), or None when no frame tracks both arms. Ticks before the first
-    tracked frame take its targets."""
+    [rad] of the last target}, {arm: (n,) the controller's joint travel [rad] a tick}), or None
+    when no frame tracks both arms. Ticks before the first tracked frame take its targets."""
     from naoteleop.controller.tick import Controller
 
     planner = Controller(config, initial_angles, has_imu=False)
@@ -153,7 +153,8 @@ def tick_goals(
     for chain in ARM_CHAINS:
         tracked = np.all(np.isfinite(goals[chain]), axis=1)
         goals[chain][: int(np.argmax(tracked))] = goals[chain][int(np.argmax(tracked))]
-    return goals, {c: planner.reach_q[c].copy() for c in ARM_CHAINS}
+    last_postures = {c: planner.reach_q[c].copy() for c in ARM_CHAINS}
+    return goals, last_postures, {c: planner.safety.max_step[planner.slices[c]] for c in ARM_CHAINS}
 
 
 def plan_arms(
@@ -166,11 +167,5 @@ def plan_arms(
     found = tick_goals(motion, config, initial_angles, n_ticks)
     if found is None:
         return None
-    goals, last = found
-    layer = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
-    index = {n: i for i, n in enumerate(JOINT_NAMES)}
-    plan = {}
-    for chain in ARM_CHAINS:
-        max_step = layer.max_step[[index[n] for n in nao.joint_names(chain)]]
-        plan[chain] = plan_arm(chain, goals[chain], last[chain], max_step)
-    return plan
+    goals, last, max_step = found
+    return {chain: plan_arm(chain, goals[chain], last[chain], max_step[chain]) for chain in ARM_CHAINS}

@@ -199,15 +199,11 @@ def _run(
     # waiting), from the safe posture: the ready phase takes the first frame's posture anyway
     arm_plan = None
     plan_s = 0.0  # [s] spent planning
-    if motion is not None and plans_arms(motion, config):
-        started = time.perf_counter()
-        try:
-            arm_plan = lookahead.plan_arms(motion, config, SAFE_POSTURE, n_ticks)
-        except BaseException:
-            robot.close()
-            raise
-        plan_s = time.perf_counter() - started
     try:
+        if motion is not None and plans_arms(motion, config):  # a failure: the finally closes
+            started = time.perf_counter()
+            arm_plan = lookahead.plan_arms(motion, config, SAFE_POSTURE, n_ticks)
+            plan_s = time.perf_counter() - started
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(config, state.angles, has_imu=robot.has_imu)
