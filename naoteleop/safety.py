@@ -72,15 +72,18 @@ class SafetyLayer:
         self.limit_breaches = 0
         self.rate_breaches = 0
 
-    def clip(self, desired: FloatArray, previous: FloatArray) -> FloatArray:
+    def clip(self, desired: FloatArray, previous: FloatArray, count: bool = True) -> FloatArray:
         """(J,) the safe command nearest ``desired`` (J,) given the ``previous`` (J,) safe command;
-        RHipYawPitch takes LHipYawPitch's value. Returns a new array; counts what it changed."""
+        RHipYawPitch takes LHipYawPitch's value. Returns a new array; counts what it changed
+        (unless ``count`` is false: a command already made safe, re-checked after a change)."""
         finite = np.isfinite(desired)
         q = np.where(finite, desired, previous)
         q = previous + np.clip(q - previous, -self.max_step, self.max_step)
         q = np.clip(q, self.lower, self.upper)
         if self._hips is not None:
             q[self._hips[1]] = q[self._hips[0]]
+        if not count:
+            return np.asarray(q)
         self.interventions += int(np.sum(np.abs(q - desired) > 1e-12) + np.sum(~finite))
         self.limit_breaches += int(np.sum((desired < self.lower) | (desired > self.upper)))
         self.rate_breaches += int(np.sum(np.abs(desired - previous) > self.max_step + 1e-12))

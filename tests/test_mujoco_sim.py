@@ -166,3 +166,54 @@ def test_frames_dir_writes_pngs_and_viewer_without_display_warns(tmp_path, monke
         assert any("rendering is unavailable" in str(w.message) for w in caught)
         pytest.skip("no offscreen GL here")
     assert len(frames) in (4, 5)  # every 0.05 s over 0.2 s
+
+
+def test_arm_servo_lag_is_how_far_a_joint_trails_a_ramp() -> None:
+    """``arm_servo_lag_s`` (what the controller leads the arms by) is the time an arm joint of
+    the simulation trails a command ramping at a constant speed: measured from the physics, as
+    the growth of the joint's lag with the ramp's speed at the same angle (gravity's sag is an
+    offset that the difference removes)."""
+    lags = []
+    for speed in (1.0, 3.0):  # [rad/s], within LElbowRoll's limit
+        with MujocoRobot() as robot:
+            assert 0.005 < robot.arm_servo_lag_s < 0.1
+            actuator = robot.model.actuator("LElbowRoll").id
+            start, crossing = -1.4, -0.6  # [rad]
+            robot.command({"LElbowRoll": start})
+            for _ in range(100):
+                robot.advance(0.01)
+            t = 0.0
+            while float(robot.data.ctrl[actuator]) < crossing:
+                t += 0.01
+                robot.command({"LElbowRoll": start + speed * t})
+                robot.advance(0.01)
+            lags.append(float(robot.data.ctrl[actuator]) - robot.read().angles["LElbowRoll"])
+            expected = robot.arm_servo_lag_s
+    measured = (lags[1] - lags[0]) / (3.0 - 1.0)  # [s]
+    assert measured == pytest.approx(expected, rel=0.25)
+
+
+def test_arms_led_by_the_servo_lag_follow_a_fast_motion_closer() -> None:
+    """The controller sends the arms' commands ``arm_servo_lag_s`` ahead (``Controller.sendable``):
+    on the seed's both-arms motion played 3x faster the MuJoCo arms trail their targets much less
+    than with the lead switched off (measured: RMS 21.6 -> 11.6 mm, max 49.8 -> 24.4 mm), and
+    every command sent stays within the joint and speed limits."""
+    from naoteleop import controller, sources
+    from naoteleop.skeleton import Motion
+
+    seed = sources.synthetic("both-arms")
+    fast = Motion(seed.joint_names, seed.positions, np.asarray(seed.times) / 3.0, seed.valid, seed.fps * 3.0)
+    errors = {}
+    for lead in (True, False):
+        robot = MujocoRobot()
+        if not lead:
+            robot.arm_servo_lag_s = 0.0
+        log = controller.run(fast, robot, controller.ControllerConfig(solver="dq"))
+        metrics = controller.run_metrics(log)
+        assert not metrics["fell"]
+        assert metrics["limit_violations"] == 0 and metrics["velocity_violations"] == 0
+        arms = ("LArm", "RArm")
+        e = np.concatenate([np.linalg.norm(log.reached[c] - log.targets[c], axis=1) for c in arms])
+        errors[lead] = (float(np.sqrt(np.nanmean(e**2))), float(np.nanmax(e)))
+    assert errors[True][0] < 0.7 * errors[False][0]
+    assert errors[True][1] < 0.7 * errors[False][1]

@@ -206,7 +206,9 @@ def _run(
             plan_s = time.perf_counter() - started
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
-        controller = Controller(config, state.angles, has_imu=robot.has_imu)
+        controller = Controller(
+            config, state.angles, has_imu=robot.has_imu, arm_servo_lag_s=robot.arm_servo_lag_s
+        )
         controller.arm_plan = arm_plan
         state = _get_ready(
             robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state, watch

@@ -37,9 +37,19 @@ class Controller:
         has_imu: the backend measures the torso inclination (else the balance assumes flat soles).
     """
 
-    def __init__(self, config: ControllerConfig, initial_angles: Mapping[str, float], has_imu: bool) -> None:
+    def __init__(
+        self,
+        config: ControllerConfig,
+        initial_angles: Mapping[str, float],
+        has_imu: bool,
+        arm_servo_lag_s: float = 0.0,
+    ) -> None:
         self.config = config
         self.has_imu = has_imu
+        # [s] the robot's arm joints trail a command by this (:attr:`Robot.arm_servo_lag_s`): the
+        # arms' commands are sent that much ahead (:meth:`sendable`)
+        lag = float(arm_servo_lag_s)
+        self.arm_servo_lag_s = min(lag, MAX_SERVO_LEAD_S) if math.isfinite(lag) and lag > 0.0 else 0.0
         self.gain, self.damping = config.gains
         self.safety = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
         self.lower, self.upper = self.safety.lower, self.safety.upper
@@ -51,6 +61,7 @@ class Controller:
         if not np.all(np.isfinite(start)):
             raise InvalidInputError("the robot's initial joint angles are not finite")
         self.q = np.clip(start, self.lower, self.upper)
+        self.sent = self.q.copy()  # (J,) the last command sent: q, the arms led (:meth:`sendable`)
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
@@ -95,6 +106,7 @@ class Controller:
         self.frame_t = -math.inf  # controller time of the freshest frame [s]
         leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
         self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
+        self._arm_joints = np.concatenate([self.slices[c] for c in ARM_CHAINS])
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {
             chain: kinematics.fk_matrix(chain, self.q[self.slices[chain]])[:3, 3] for chain in LEG_CHAINS
@@ -210,6 +222,7 @@ class Controller:
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
                 self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
+                self.sent = self.q.copy()  # wb: no servo lead
                 return self.q.copy(), info
         else:
             frame = self.frame
@@ -250,6 +263,7 @@ class Controller:
                     {c: targets[c] for c in ARM_CHAINS},
                     hand_velocities if cfg.feed_forward else None,
                 )  # fmt: skip
+                self.sent = self.q.copy()  # wb: no servo lead
                 return self.q.copy(), info
             if self.balancer is None:
                 hip = float(self.q[self.index["LHipYawPitch"]])
@@ -261,8 +275,8 @@ class Controller:
                     )  # fmt: skip
         info = TickInfo(mode=mode, targets=targets, support="double")
         self._balance(desired, info, state, measured, requested, swing_offset)
-        self.q = self.safe_command(desired)
-        return self.q.copy(), info
+        previous, self.q = self.q, self.safe_command(desired)
+        return self.sendable(previous), info
 
     def arm_step(self, chain: str, goal: FloatArray, velocity: FloatArray, ahead_s: float) -> FloatArray:
         """(n,) the arm's next joint angles [rad] toward ``goal`` (3,) [m, torso frame] moving at
@@ -449,6 +463,28 @@ class Controller:
         moved = frame.points[swing] - self.stance[swing]
         return np.asarray(moved - (frame.points[support] - self.stance[support]))
 
+    def sendable(self, previous: FloatArray) -> FloatArray:
+        """(J,) the command to send for :attr:`q` (J,) [rad], the command of this tick after
+        ``previous`` (J,): ``q``, its arm joints led by the servos' lag
+        (``q + lag (q - previous) / dt``: a position servo trailing a ramp by ``lag`` then follows
+        ``q`` itself), made safe against the last command sent (joint and speed limits), and kept
+        as :attr:`sent`. Without a lag, ``q`` itself.
+
+        Measured on the MuJoCo NAO (its servos trail by 23 ms; arm error against the independent
+        reference, dq, max / RMS, mm): mixamo_arm_swings 109 / 42 -> 85 / 25, lr_punches
+        194 / 55 -> 184 / 45, cmu_131_01 83 / 12.3 -> 73 / 10.5. Leading the arms' goals instead
+        (the tick aiming that much further along the target's path, as for a slow link) did less
+        (111 / 31, 191 / 50, 76 / 11): the goal's velocity comes from 30 Hz frames, the command's
+        from the tick's own smooth steps."""
+        if self.arm_servo_lag_s == 0.0:
+            self.sent = self.q.copy()
+            return self.q.copy()
+        led = self.q.copy()
+        arms = self._arm_joints
+        led[arms] += self.arm_servo_lag_s / self.config.dt * (self.q[arms] - previous[arms])
+        self.sent = self.safety.clip(led, self.sent, count=False)
+        return self.sent.copy()
+
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
         position-limited, HipYawPitch equal. Returns a new array."""
@@ -482,10 +518,11 @@ class Controller:
         info = TickInfo(mode="ready", targets={}, support="double")
         if self.wholebody is not None:
             self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
+            self.sent = self.q.copy()
             return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
-        self.q = self.safe_command(desired)
-        return self.q.copy(), info
+        previous, self.q = self.q, self.safe_command(desired)
+        return self.sendable(previous), info
 
     def eased_toward(self, goal: FloatArray) -> FloatArray:
         """(J,) the last command moved one tick toward ``goal`` on a smooth profile: each joint
@@ -519,9 +556,10 @@ class Controller:
         if wb is not None:
             info = TickInfo(mode="ease", targets={}, support="double")
             self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
+            self.sent = self.q.copy()
             return self.q.copy()
-        self.q = self.safe_command(self.eased_toward(self.safe))
-        return self.q.copy()
+        previous, self.q = self.q, self.safe_command(self.eased_toward(self.safe))
+        return self.sendable(previous)
 
     @property
     def stepped(self) -> bool:
@@ -572,6 +610,13 @@ MAX_LEAD_S = 0.5
 
 
 """At most this far ahead [s] the arm targets are aimed for a slow link's measured latency."""
+
+
+MAX_SERVO_LEAD_S = 0.1
+
+
+"""At most this far ahead [s] the arms' commands are led for a robot's servo lag
+(:meth:`Controller.sendable`)."""
 
 
 REACH_PULL_GAP_M = 0.002

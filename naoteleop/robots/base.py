@@ -79,6 +79,10 @@ class Robot(Closeable, abc.ABC):
     """The soles' contact forces (``RobotState.foot_force_n``) are measured."""
     can_fall: ClassVar[bool] = True
     """The robot has a body that gravity acts on (everything but the kinematic NAO)."""
+    arm_servo_lag_s: float = 0.0
+    """How long [s] the arm joints trail a command that moves at a constant speed (a position
+    servo's velocity gain over its stiffness): the controller commands the arms that much ahead
+    (0: not known, no lead)."""
     has_ground_truth: ClassVar[bool] = False
     """A simulator's world state is readable: ``RobotState.extra`` holds ``left_sole_height_m``,
     ``right_sole_height_m`` and ``tilt_deg``, and the ``ground_truth_*`` methods answer."""

@@ -122,6 +122,9 @@ class MujocoRobot(Robot):
             timestep=timestep, leg_kp=leg_kp, arm_kp=arm_kp, leg_kv=leg_kv, arm_kv=arm_kv
         )
         self.data = mujoco.MjData(self.model)
+        # a position servo tracks a ramp (arm_kv + damping) / arm_kp behind (the torque balance
+        # kp e = (kv + b) v at a constant speed v)
+        self.arm_servo_lag_s = (arm_kv + JOINT_DAMPING) / arm_kp if arm_kp > 0.0 else 0.0
         m = self.model
         self.joint_names: tuple[str, ...] = nao.BODY_JOINTS
         self._qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in self.joint_names])

@@ -347,7 +347,12 @@ class LiveDriver:
     def start(self) -> RobotState:
         self.robot.wake_up()
         self.state = self.robot.read()
-        self.controller = Controller(self.config, self.state.angles, has_imu=self.robot.name != "kinematic")
+        self.controller = Controller(
+            self.config,
+            self.state.angles,
+            has_imu=self.robot.name != "kinematic",
+            arm_servo_lag_s=self.robot.arm_servo_lag_s,
+        )
         return self.state
 
     def step(
