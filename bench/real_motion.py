@@ -17,7 +17,9 @@ then each backend x solver runs :func:`controller.run` and we report:
 * arm error against the reference [mm]: |gripper at the measured joints - reference closest
   point of the tick's frame| over the tracking ticks (the reference on every ``--ref-stride``-th
   frame, default 3), RMS and max of both arms (``ref``); the same at the *commanded* joints
-  (``cmd``: what the controller asked, so ``ref`` minus ``cmd`` is the servo's lag, on MuJoCo);
+  (``cmd``: what the controller sent; on MuJoCo, where ``dq`` and ``matrix`` send the arms'
+  commands the servos' lag ahead, that command runs ahead of the reference when the arm moves
+  fast, and ``ref`` minus ``cmd`` is what the servos still lose);
   the controller's own tracking error (against its targets) and the ``imitation_error`` (raw
   targets);
 * ``jumps``: frames where an arm's target moved more than 30 mm while the raw target moved less
