@@ -71,7 +71,8 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
 def table(rows: list[dict[str, Any]], solvers: list[str]) -> str:
     out = [
         f"Every corpus clip on the MuJoCo NAO (solvers {', '.join(f'`{s}`' for s in solvers)}) with "
-        "the servo gains changed, one variant at a time; the controller is unchanged.\n",
+        "the servo gains changed, one variant at a time; the controller is unchanged (it reads from "
+        "the robot the arms' servo lag that it leads them by).\n",
         "| servos | runs | falls | runs that fell | worst arm error vs own targets [mm] |",
         "|---|---|---|---|---|",
     ]

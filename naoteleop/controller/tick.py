@@ -470,12 +470,13 @@ class Controller:
         ``q`` itself), made safe against the last command sent (joint and speed limits), and kept
         as :attr:`sent`. Without a lag, ``q`` itself.
 
-        Measured on the MuJoCo NAO (its servos trail by 23 ms; arm error against the independent
-        reference, dq, max / RMS, mm): mixamo_arm_swings 109 / 42 -> 85 / 25, lr_punches
-        194 / 55 -> 184 / 45, cmu_131_01 83 / 12.3 -> 73 / 10.5. Leading the arms' goals instead
-        (the tick aiming that much further along the target's path, as for a slow link) did less
-        (111 / 31, 191 / 50, 76 / 11): the goal's velocity comes from 30 Hz frames, the command's
-        from the tick's own smooth steps."""
+        Measured on the MuJoCo NAO (its servos trail by 23 ms; ``bench/real_motion.py``, arm error
+        against the independent reference, dq, max / RMS, mm): mixamo_arm_swings 109 / 42 ->
+        89 / 30, lr_punches 194 / 55 -> 181 / 46, cmu_131_01 83 / 12.3 -> 77 / 11.1; cmu_01_01
+        38 / 10.2 -> 47 / 10.6. Leading the arms' goals instead (the tick aiming that much further
+        along the target's path, as for a slow link) did less (111 / 31, 191 / 50, 76 / 11): the
+        goal's velocity comes from 30 Hz frames, the command's from the tick's own steps. The
+        ``wb`` solver's commands are not led: led, its MuJoCo NAO fell on cmu_131_03."""
         if self.arm_servo_lag_s == 0.0:
             self.sent = self.q.copy()
             return self.q.copy()
