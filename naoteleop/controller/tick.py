@@ -61,7 +61,9 @@ class Controller:
         if not np.all(np.isfinite(start)):
             raise InvalidInputError("the robot's initial joint angles are not finite")
         self.q = np.clip(start, self.lower, self.upper)
-        self.sent = self.q.copy()  # (J,) the last command sent: q, the arms led (:meth:`sendable`)
+        # (J,) the last command :meth:`sendable` sent: q, the arms led (read only there; wb and a
+        # robot without a servo lag send q itself)
+        self._sent = self.q.copy()
         self.safe = np.array([SAFE_POSTURE[n] for n in JOINT_NAMES])
         self.retargeter = Retargeter(mirror=config.mirror)
         self.wholebody: wholebody.WholeBody | None = None
@@ -222,7 +224,6 @@ class Controller:
             if self.wholebody is not None:
                 info = TickInfo(mode=mode, targets=targets, support="double")
                 self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
-                self.sent = self.q.copy()  # wb: no servo lead
                 return self.q.copy(), info
         else:
             frame = self.frame
@@ -263,7 +264,6 @@ class Controller:
                     {c: targets[c] for c in ARM_CHAINS},
                     hand_velocities if cfg.feed_forward else None,
                 )  # fmt: skip
-                self.sent = self.q.copy()  # wb: no servo lead
                 return self.q.copy(), info
             if self.balancer is None:
                 hip = float(self.q[self.index["LHipYawPitch"]])
@@ -420,7 +420,7 @@ class Controller:
         moves the whole-body CoM along ``direction_torso`` (3,) (torso frame), by the least
         joint-space change; the rest of the step, and a step that moves the CoM away, stay."""
         angles = self._angles(self.q)
-        idx = np.concatenate([self.slices[c] for c in ARM_CHAINS])
+        idx = self._arm_joints
         J = np.hstack([kinematics.com_jacobian(c, angles) for c in ARM_CHAINS])  # (3, 10)
         g = J.T @ direction_torso  # d(CoM along the direction) / dq
         step = desired[idx] - self.q[idx]
@@ -467,8 +467,8 @@ class Controller:
         """(J,) the command to send for :attr:`q` (J,) [rad], the command of this tick after
         ``previous`` (J,): ``q``, its arm joints led by the servos' lag
         (``q + lag (q - previous) / dt``: a position servo trailing a ramp by ``lag`` then follows
-        ``q`` itself), made safe against the last command sent (joint and speed limits), and kept
-        as :attr:`sent`. Without a lag, ``q`` itself.
+        ``q`` itself), made safe against the last command sent (joint and speed limits). Without
+        a lag, ``q`` itself.
 
         Measured on the MuJoCo NAO (its servos trail by 23 ms; ``bench/real_motion.py``, arm error
         against the independent reference, dq, max / RMS, mm): mixamo_arm_swings 109 / 42 ->
@@ -477,14 +477,13 @@ class Controller:
         along the target's path, as for a slow link) did less (111 / 31, 191 / 50, 76 / 11): the
         goal's velocity comes from 30 Hz frames, the command's from the tick's own steps. The
         ``wb`` solver's commands are not led: led, its MuJoCo NAO fell on cmu_131_03."""
-        if self.arm_servo_lag_s == 0.0:
-            self.sent = self.q.copy()
+        if self.arm_servo_lag_s == 0.0:  # fixed for the run: no lead, never a led command to follow
             return self.q.copy()
         led = self.q.copy()
         arms = self._arm_joints
         led[arms] += self.arm_servo_lag_s / self.config.dt * (self.q[arms] - previous[arms])
-        self.sent = self.safety.clip(led, self.sent, count=False)
-        return self.sent.copy()
+        self._sent = self.safety.clip(led, self._sent, count=False)
+        return self._sent.copy()
 
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
@@ -519,7 +518,6 @@ class Controller:
         info = TickInfo(mode="ready", targets={}, support="double")
         if self.wholebody is not None:
             self._whole_body(self.wholebody, info, "double", None, None, None, posture=desired)
-            self.sent = self.q.copy()
             return self.q.copy(), info
         self._balance(desired, info, state, self.measured_angles(state), "double", None)
         previous, self.q = self.q, self.safe_command(desired)
@@ -557,7 +555,6 @@ class Controller:
         if wb is not None:
             info = TickInfo(mode="ease", targets={}, support="double")
             self._whole_body(wb, info, "double", None, None, None, posture=self.eased_toward(self.safe))
-            self.sent = self.q.copy()
             return self.q.copy()
         previous, self.q = self.q, self.safe_command(self.eased_toward(self.safe))
         return self.sendable(previous)
