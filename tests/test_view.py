@@ -253,3 +253,48 @@ def test_a_long_recording_is_spilled_to_disk_and_saved_the_same(tmp_path: Path) 
             np.testing.assert_array_equal(whole[name], spilled[name], err_msg=name)
     back, meta = capture.load(tmp_path / "7")
     assert meta == {"title": "x"} and len(back) == len(whole["t"])
+
+
+def test_a_ctrl_c_cannot_land_inside_the_live_views_mailbox_put() -> None:
+    """Every put into the live view's mailbox (attach, each snapshot, stop) runs with Ctrl-C held
+    back, and the signal mask is as before afterwards: a KeyboardInterrupt inside
+    ``multiprocessing.Queue.put`` could leave the queue's lock held, and the stop's put then
+    waited for it forever (an interrupted run that never exited)."""
+    import signal
+
+    from naoteleop import controller, sources
+    from naoteleop.robots.kinematic import KinematicRobot
+    from naoteleop.view.server import LiveView
+
+    def sigint_blocked() -> bool:
+        return signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+    assert not sigint_blocked()
+    live = LiveView("127.0.0.1", 0, label="test", rate_hz=100.0)
+    seen: list[tuple[str, bool]] = []
+    inbox = live._inbox
+    put, put_nowait = inbox.put, inbox.put_nowait
+
+    def recorded(name, real):
+        def call(item, *args, **kwargs):
+            seen.append((f"{name}:{item[0]}", sigint_blocked()))
+            return real(item, *args, **kwargs)
+
+        return call
+
+    inbox.put, inbox.put_nowait = recorded("put", put), recorded("put_nowait", put_nowait)
+    try:
+        robot = KinematicRobot()
+        live.attach(robot)
+        controller.run(
+            sources.synthetic("right-arm-raise")[:10],
+            robot,
+            controller.ControllerConfig(),
+            controller.RunOptions(on_tick=live),
+        )
+    finally:
+        live.close()
+    kinds = {name for name, _ in seen}
+    assert {"put:attach", "put_nowait:snap", "put:stop"} <= kinds, kinds
+    assert all(blocked for _, blocked in seen), seen
+    assert not sigint_blocked()  # the mask is restored

@@ -19,10 +19,11 @@ import math
 import multiprocessing
 import os
 import queue
+import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -53,6 +54,26 @@ __all__ = [
 LIVE_RATE_HZ = 30.0
 VIEW_NICENESS = 10  # the view's process yields the CPU to the control loop
 MAILBOX_SIZE = 4  # snapshots waiting for the view's process; more are dropped, never waited for
+
+
+@contextlib.contextmanager
+def _ctrl_c_deferred() -> Iterator[None]:
+    """Ctrl-C (SIGINT) held back on this thread for the block and delivered as it ends.
+
+    For a put into a :class:`multiprocessing.Queue`: a KeyboardInterrupt raised inside the put,
+    after it has taken the queue's lock and before the ``with`` that releases it, leaves that
+    lock held, and the stop's own put then waits for it forever. Seen once in a fresh-clone CI
+    run (``test_live_view_moves_and_stays_on_loopback``: the interrupted run never exited), then
+    caught by ``py-spy``: the main thread in ``LiveView.close``, ``Queue.put``, waiting for the
+    queue's condition lock, and the queue's feeder thread idle."""
+    if not hasattr(signal, "pthread_sigmask"):  # not on POSIX: nothing to hold it back with
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def start_server(host: str, port: int) -> ViserServer:
@@ -177,7 +198,8 @@ class LiveView:
             self.label = label
         self._last = -math.inf
         shapes = None if self._geoms is None else self._geoms.shapes()
-        self._inbox.put(("attach", self.label, shapes), timeout=10)
+        with _ctrl_c_deferred():
+            self._inbox.put(("attach", self.label, shapes), timeout=10)
 
     def wait_for_browser(self, timeout_s: float | None = None) -> bool:
         """Block until a browser shows the page (True), or ``timeout_s`` passes (False)."""
@@ -196,7 +218,9 @@ class LiveView:
             return
         self._last = now
         try:
-            self._inbox.put_nowait(("snap", take(event, self._geoms)))
+            snapshot = take(event, self._geoms)
+            with _ctrl_c_deferred():  # a Ctrl-C inside the put would leave the queue locked
+                self._inbox.put_nowait(("snap", snapshot))
             self.snapshots_taken += 1
         except queue.Full:
             self.snapshots_dropped += 1
@@ -210,7 +234,8 @@ class LiveView:
             return
         self._closed = True
         try:
-            self._inbox.put(("stop",), timeout=5)
+            with _ctrl_c_deferred():
+                self._inbox.put(("stop",), timeout=5)
             reply = self._outbox.get(timeout=20)
             while reply[0] == "client":
                 reply = self._outbox.get(timeout=20)
