@@ -186,7 +186,9 @@ def test_feed_forward_reduces_the_lag() -> None:
     errors = {}
     for ff in (False, True):
         for solver in ("dq", "matrix"):
-            config = controller.ControllerConfig(solver=solver, feed_forward=ff, preset="low")
+            config = controller.ControllerConfig(  # the law on line: a clip's plan has no lag
+                solver=solver, feed_forward=ff, preset="low", look_ahead=False
+            )
             log = controller.run(sources.synthetic("both-arms"), KinematicRobot(), config)
             e = np.linalg.norm(log.reached["RArm"] - log.targets["RArm"], axis=1)
             errors[ff, solver] = float(np.sqrt(np.nanmean(e**2)))

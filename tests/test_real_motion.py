@@ -267,13 +267,17 @@ def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
     _assert_within_urdf_speeds(commands)
 
 
-def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
-    """:func:`lookahead.plan_arm` and :func:`lookahead.aim` on a step of the right hand's target
-    between two postures' hands (URDF kinematics) too far apart for one tick: far from the step
-    the early hand is the target and the goal is the tick's own; before the step the early hand
-    has left the first point, and the goal moves toward the second point, by less than half the
-    way; a tick without a finite plan aims at its own goal."""
+def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_limits() -> None:
+    """:func:`lookahead.optimise` on a step of the right hand's target between two postures'
+    hands (URDF kinematics) too far apart for one tick. Every planned step is within the
+    speed limit and every posture within the joint limits; far from the step the planned hand
+    is on the target; before the step it has already left the first point (it starts early);
+    its largest error is at most 0.7 of an on-line follower's (each tick the posture within the
+    speed limits closest to the target: scipy's least squares on the URDF's kinematics, the
+    best an arm that does not know the future can do). A tick without a target is held, never
+    a NaN."""
     import reach_reference as ref
+    from scipy.optimize import least_squares
 
     from naoteleop.controller import lookahead
 
@@ -282,22 +286,31 @@ def test_the_look_ahead_plan_leads_a_step_and_is_the_target_elsewhere() -> None:
     a, b = (ref.gripper_positions("RArm", q)[0] for q in (q_a, q_b))
     goals = np.vstack([np.tile(a, (100, 1)), np.tile(b, (100, 1))])
     max_step = np.full(5, 0.05)  # [rad] a tick
-    early = lookahead.plan_arm("RArm", goals, q_b, max_step)
-    assert early.shape == goals.shape
-    np.testing.assert_allclose(early[:40], goals[:40], atol=1e-3)
-    np.testing.assert_allclose(early[100:], goals[100:], atol=1e-3)
-    assert np.linalg.norm(early[99] - a) > 0.05
-    still, _ = lookahead.aim(a, np.zeros(3), early, 10, 0.01)
-    np.testing.assert_allclose(still, a, atol=1e-12)
-    led, velocity = lookahead.aim(a, np.zeros(3), early, 99, 0.01)
-    toward = (led - a) @ (b - a)
-    assert toward > 0.0 and np.linalg.norm(led - a) < 0.5 * np.linalg.norm(b - a)
-    assert np.all(np.isfinite(velocity))
-    broken = early.copy()
-    broken[99] = np.nan  # a plan without this tick: the tick's own goal, never a NaN
-    same, same_velocity = lookahead.aim(a, np.ones(3), broken, 99, 0.01)
-    np.testing.assert_array_equal(same, a)
-    np.testing.assert_array_equal(same_velocity, np.ones(3))
+    planned = lookahead.optimise("RArm", goals, q_a, max_step)
+    assert planned.shape == (200, 5)
+    lower, upper = nao.limits("RArm")
+    assert np.all((planned >= lower - 1e-12) & (planned <= upper + 1e-12))
+    assert np.all(np.abs(np.diff(np.vstack([q_a, planned]), axis=0)) <= max_step + 1e-12)
+    hands = ref.gripper_positions("RArm", planned)
+    error = np.linalg.norm(hands - goals, axis=1)
+    assert error[:40].max() < 1e-3 and error[150:].max() < 1e-3, (error[:40].max(), error[150:].max())
+    assert np.linalg.norm(hands[99] - a) > 0.05
+    path = ref.arm_path("RArm")
+    q, on_line = q_a.copy(), []
+    for goal in goals:
+        lo = np.maximum(path.lower, q - max_step)
+        hi = np.maximum(np.minimum(path.upper, q + max_step), lo + 1e-12)
+        q = least_squares(
+            lambda x, g=goal: ref.gripper_positions("RArm", x)[0] - g, np.clip(q, lo, hi),
+            jac=lambda x: ref.gripper_jacobian("RArm", x), bounds=(lo, hi), xtol=1e-10, ftol=1e-10,
+        ).x  # fmt: skip
+        on_line.append(np.linalg.norm(ref.gripper_positions("RArm", q)[0] - goal))
+    assert error.max() < 0.7 * max(on_line), (error.max(), max(on_line))
+    gap = goals.copy()
+    gap[120:130] = np.nan  # no target for 0.1 s: the plan holds the last one
+    held = lookahead.optimise("RArm", gap, q_a, max_step)
+    assert np.all(np.isfinite(held))
+    assert np.all(np.abs(np.diff(np.vstack([q_a, held]), axis=0)) <= max_step + 1e-12)
 
 
 def test_the_capture_safety_slows_only_the_arm_motion_that_moves_the_com_toward_the_edge() -> None:

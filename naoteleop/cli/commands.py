@@ -100,6 +100,7 @@ def run_demo(args: argparse.Namespace) -> int:
         run_args = argparse.Namespace(
             solver=solver, gain=None, damping=None, preset=preset_name, rate=100.0, realtime=False,
             mirror=False, no_balance=False, no_feed_forward=False, url=None, user=None, token=None,
+            no_look_ahead=True,  # the seed's laws and gains compared (a plan moves every arm alike)
             max_speed=0.3, quiet=True, backend=args.backend, view=args.view,
             live_view=getattr(args, "live_view", None), view_wait=args.view_wait and i == 1,
         )  # fmt: skip

@@ -254,8 +254,8 @@ def _add_controller_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-look-ahead",
         action="store_true",
-        help="from a file, do not plan the arms with the clip's next moves in view (dq/matrix: an arm "
-        "too slow for the person otherwise starts its move early)",
+        help="from a file, move the arms by the solver's law on line (dq/matrix: otherwise they follow a "
+        "motion planned with the clip's next moves in view, which starts a move too fast for the arm early)",
     )
     p.add_argument(
         "--url",

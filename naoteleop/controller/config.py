@@ -102,8 +102,9 @@ class ControllerConfig:
         catch_up_m: an arm farther than this [m] from its goal takes the step that its speed
             limits allow closest to the goal instead of the law's (``dq``/``matrix``;
             :meth:`Controller.catch_up`); 0 = the seed's law alone.
-        look_ahead: plan a clip's arm goals before the run with the whole clip in view
-            (:mod:`naoteleop.controller.lookahead`: an arm too slow for the person starts early);
+        look_ahead: plan a clip's arm motion before the run with the whole clip in view
+            (:mod:`naoteleop.controller.lookahead`: an arm too slow for the person starts early),
+            and have the arms follow it instead of the solver's law;
             ``dq``/``matrix`` on a :class:`~naoteleop.skeleton.Motion` only (a live source has no
             future).
     """

@@ -1,6 +1,6 @@
-"""Look-ahead for a recorded clip: :func:`plan_arms`, the arms' goals of every tick planned before
-the run from the whole clip, so that an arm that cannot keep up with the person starts its move
-early instead of only arriving late.
+"""Look-ahead for a recorded clip: :func:`plan_arms`, the arms' joint motion of every tick planned
+before the run from the whole clip, so that an arm that cannot keep up with the person starts its
+move early instead of only arriving late.
 
 A person's hand can move faster than NAO's joints allow (a punch, a swing: 2-4 m/s). An on-line
 follower starts to move when its target does, and at the end of a move too fast for it it is
@@ -8,35 +8,37 @@ the whole lag behind (the best step the speed limits allow, each tick, ends 90-9
 mixamo_arm_swings and lr_punches: ``bench/arm_speed_bound.py``). Knowing the motion ahead, the
 arm can split that lag: some of it ahead before the move, the rest behind after it.
 
-The plan (:func:`plan_arms`): a follower of the clip's reachable targets (the controller's own,
-:meth:`Controller.reachable`, held from frame to frame over the ticks as the run holds them), run
-*backward* in time from the last one, each tick the posture within one tick's joint travel of
-the last closest to the target (:func:`follow`). It keeps up where it can and, where it cannot,
-it is ahead of the target: it arrives early. Each tick (:func:`aim`) then moves its goal, the
-frame's target carried forward as without a plan, :data:`LOOK_AHEAD_LEAD` of the way toward
-that early hand (less its first :data:`LOOK_AHEAD_DEADBAND_M`), and the target velocity it feeds
-forward toward the early hand's; the tick's law tracks that. Where the arm keeps up the early
-hand is on the target and so is the goal; before a move too fast for the arm the goal starts
-moving toward it. For a step of height ``h`` (1-D, the arm at its full speed) the goal ramps up
-at ``LOOK_AHEAD_LEAD`` of the arm's speed: the arm is ``LOOK_AHEAD_LEAD * h`` ahead when the
-step comes and ``(1 - LOOK_AHEAD_LEAD) * h`` behind after it (0.5 halves an isolated step's
-error, which no speed-limited motion beats). A person's fast moves come in trains, not isolated
-steps, and leading more put the arm off the target in between. Measured (tuning clips,
-kinematic backend, dq, arm error max / RMS against the independent reference, mm; lr_punches,
-mixamo_arm_swings): on line 74 / 20.9, 87 / 26.2; lead 0.3 62 / 18.1, 77 / 22.6; 0.45 51 / 18.2,
-84 / 23.1; 0.6 65 / 19.4, 86 / 27.8 (deadband 10 mm); 0.3 without the deadband 59 / 18.4,
-81 / 22.1.
+The plan (:func:`optimise`) is a trajectory optimisation in joint space: the postures of every
+tick that minimise the sum over the ticks of the hand's squared distance from the tick's
+reachable target (the controller's own, :meth:`Controller.reachable`, held from frame to frame
+over the ticks as the run holds them, :func:`tick_goals`), plus small costs on the joints' steps
+and their changes, with every step within the joints' speed limits (the safety layer's, a tick)
+and every posture within the joint limits. It is solved in overlapping windows of 0.3 s
+(receding horizon), each by a few Gauss-Newton iterations whose QP (DAQP, the ``wb`` solver's)
+keeps the limits exactly. Where the arm keeps up, the planned hand is on the target; before a
+move too fast for it, the arm starts early.
+
+The run's arms then follow the planned postures (:meth:`ArmPlan.command`; the safety layer, the
+capture-point slowing and the servo lead apply as to any command), except while the torso rocks
+(:meth:`Controller.rocking`): then the solver's law moves them toward the tick's target, slowed
+by the tilt safety as without a plan, and the arm rejoins the plan after. Following the planned
+*hands* with the seed's law instead measured worse: the law resolves the arm's redundancy by its
+own pseudo-inverse, which leaves the plan's joint path, so that the speed limits bind elsewhere
+(kinematic, dq, arm error max vs the independent reference, mm: mixamo_arm_swings 77 on the plan's
+hands, 55 with the law's null space pulled onto the plan's postures, 36 on the postures). So on a
+clip the solver's law (``dq``/``matrix``) moves the legs and a live source's arms, not a clip's
+arms (``--no-look-ahead`` gives the law on line).
 
 Tried and dropped:
 
-* aiming at the planned point of the frame-held target (not carried forward), with its velocity
-  a difference across the frames' steps: kinematic maxima lower (53 and 72 mm above), but the
-  MuJoCo NAO's servos trailed the stepped goal, ``make demo``'s both-arms (dq) 7.0 / 16.8 ->
-  8.8 / 21.9 mm;
-* the midpoint of the backward follower and a forward one as the goal: the greedy forward
-  follower was worse than the controller itself (111-144 mm behind on mixamo_arm_swings against
-  the controller's 87), and the midpoint of two arm postures in different branches was no
-  posture near either.
+* (before this plan) a greedy follower run backward in time from the last target, the goal moved
+  0.3 of the way toward its early hand: kinematic maxima 62 (lr_punches) and 77 mm
+  (mixamo_arm_swings), against 69 and 36 here; aiming fully at it, 128 on lr_punches (the early
+  hand is itself far from the target);
+* a minimax cost (the largest error of a window, as an epigraph variable, or iteratively
+  reweighted squares): the receding windows then traded ticks already kept for the window's
+  peak, lr_punches 57-103 mm against 65 for squares; the whole clip at once (OSQP, squares) did
+  no better than the windows (66 / 51 mm on lr_punches' arms, against 65 / 51).
 
 Only a clip can be planned (a live source has no future); :func:`naoteleop.controller.run` plans
 a :class:`~naoteleop.skeleton.Motion` when ``ControllerConfig.look_ahead`` is on and the solver is
@@ -46,8 +48,9 @@ The logs' targets and the errors stay the reachable targets: the plan is how the
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -56,68 +59,192 @@ from naoteleop.controller.config import ARM_CHAINS, ControllerConfig
 from naoteleop.nao import FloatArray
 from naoteleop.skeleton import Motion
 
-LOOK_AHEAD_LEAD = 0.3
-
-
-"""Each tick's goal moves this fraction of the way toward the early hand (:func:`aim`) ..."""
-
-
-LOOK_AHEAD_DEADBAND_M = 0.01
-
-
-"""... of the part of its distance from the target past this [m]: where the arm keeps up the
-early hand is within a frame's step of the target, and a goal moved by that made the servos of
-the MuJoCo NAO trail the seed's slow arm raises more (``make demo``'s both-arms, dq, max
-16.8 -> 18.9 mm; with this 16.7)."""
-
-
 LOOK_AHEAD_ITERATIONS = 8
-
-
-"""Iterations of each planned tick's search for the best step (:func:`naoteleop.reach.closest_from`
-in the box of one tick's joint travel, as :meth:`Controller.catch_up`)."""
+"""Iterations of the greedy follower's search for each tick's best step (:func:`follow`:
+:func:`naoteleop.reach.closest_from` in the box of one tick's joint travel), the plan's first
+guess of the ticks each window adds."""
+PLAN_REJOIN_PER_S = 10.0
+"""Rate [1/s] at which an arm off its plan returns to it (:meth:`ArmPlan.command`)."""
+PLAN_PEAK_M = 0.02
+"""Each tick's cost is ``|e|^2 + |e|^4 / PLAN_PEAK_M^2`` for its hand error ``e`` [m]: past this
+the fourth power rules, so that a large error weighs more than several small ones (kinematic,
+dq, lr_punches arm max vs the independent reference: 69 mm with squares alone, 64 with 0.03,
+56 with 0.02, 58 with 0.01)."""
+PLAN_WINDOW = 30
+"""Ticks of each window of the plan's optimisation (:func:`optimise`): 0.3 s at 100 Hz."""
+PLAN_COMMIT = 10
+"""Ticks of each window kept before the next window starts from the last of them."""
+PLAN_ITERATIONS = 3
+"""Gauss-Newton iterations (one QP each) per window."""
+PLAN_TRUST_RAD = 0.3
+"""Largest change [rad] of any joint of any tick in one iteration (the linearisation's trust)."""
+PLAN_SPEED_WEIGHT = 1e-4
+"""Weight [m^2/rad^2] of each tick's squared joint step in the plan's cost (beside its squared
+hand error [m^2]): among equally close motions, the one with the least joint travel."""
+PLAN_ACCEL_WEIGHT = 1e-3
+"""Weight [m^2/rad^2] of each tick's squared change of joint step: a smooth motion."""
 
 
 def follow(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatArray) -> FloatArray:
-    """(K, 3) the hand positions [m, torso frame] of a follower of ``goals`` (K, 3) [m, torso
-    frame] from the posture ``q_start`` (n,) [rad]: each tick the posture within ``max_step``
-    (n,) [rad] of the last (and within the joint limits) closest to the tick's goal."""
+    """(K, n) the postures [rad] of a follower of ``goals`` (K, 3) [m, torso frame] from the
+    posture ``q_start`` (n,) [rad]: each tick the posture within ``max_step`` (n,) [rad] of the
+    last (and within the joint limits) closest to the tick's goal."""
     lower, upper = nao.limits(chain)
     q = np.clip(np.asarray(q_start, dtype=float), lower, upper)
-    hands = np.empty((len(goals), 3))
+    postures = np.empty((len(goals), len(q)))
     for k, goal in enumerate(goals):
         low = np.maximum(lower, q - max_step)
         high = np.maximum(np.minimum(upper, q + max_step), low)
-        q, hands[k], _ = reach.closest_from(chain, goal, q, LOOK_AHEAD_ITERATIONS, bounds=(low, high))
-    return hands
+        q, _, _ = reach.closest_from(chain, goal, q, LOOK_AHEAD_ITERATIONS, bounds=(low, high))
+        postures[k] = q
+    return postures
 
 
-def plan_arm(chain: str, goals: FloatArray, q_last: FloatArray, max_step: FloatArray) -> FloatArray:
-    """(K, 3) the early hands [m, torso frame] of one arm for its reachable targets of the ticks
-    ``goals`` (K, 3): a backward follower's (:func:`follow` over the reversed ticks, from
-    ``q_last`` (n,) [rad], a posture reaching the last goal, at most ``max_step`` (n,) [rad] a
-    tick); :func:`aim` takes each tick's goal toward them."""
-    goals = np.asarray(goals, dtype=float)
-    return np.asarray(follow(chain, goals[::-1], q_last, max_step)[::-1])
+@cache
+def _window_matrices(K: int, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(D, A2, H) of a window of ``K`` ticks of ``n`` joints, each (K n, K n): ``D x`` the ticks'
+    steps of the stacked postures ``x`` (the first from the posture before the window), ``A2 x``
+    the steps' changes, ``H`` the Hessian of the motion's costs (plus 1e-9, positive definite)."""
+    m = K * n
+    D = np.eye(m) - np.eye(m, k=-n)
+    A2 = D - np.vstack([np.zeros((n, m)), D[:-n]])
+    H = PLAN_SPEED_WEIGHT * D.T @ D + PLAN_ACCEL_WEIGHT * A2.T @ A2 + 1e-9 * np.eye(m)
+    for a in (D, A2, H):
+        a.flags.writeable = False
+    return D, A2, H
 
 
-def aim(
-    goal: FloatArray, velocity: FloatArray, early: FloatArray, k: int, dt: float
-) -> tuple[FloatArray, FloatArray]:
-    """The goal (3,) [m] and its velocity (3,) [m/s] a tick aims for: the tick's own ``goal`` and
-    ``velocity`` (the frame's target carried forward, as without a plan) moved toward the early
-    hand of tick ``k`` (``early`` (K, 3), :func:`plan_arm`; the last one past its end) and its
-    velocity (a central difference over ``dt`` [s] ticks), by :data:`LOOK_AHEAD_LEAD` of the
-    part of their distance past :data:`LOOK_AHEAD_DEADBAND_M`."""
-    k = min(max(k, 0), len(early) - 1)
-    before, after = max(k - 1, 0), min(k + 1, len(early) - 1)
-    early_velocity = (early[after] - early[before]) / (max(after - before, 1) * dt)
-    ahead = early[k] - goal
-    apart = float(np.linalg.norm(ahead))  # [m]
-    if not (math.isfinite(apart) and np.all(np.isfinite(early_velocity))):
-        return goal, velocity  # no plan for this tick: the on-line goal
-    weight = LOOK_AHEAD_LEAD * max(apart - LOOK_AHEAD_DEADBAND_M, 0.0) / max(apart, 1e-12)
-    return goal + weight * ahead, velocity + weight * (early_velocity - velocity)
+def _window(
+    chain: str,
+    q_before: FloatArray,
+    step_before: FloatArray,
+    guess: FloatArray,
+    goals: FloatArray,
+    max_step: FloatArray,
+) -> FloatArray:
+    """(K, n) postures [rad] of the ticks of ``goals`` (K, 3) [m, torso frame] after
+    ``q_before`` (n,) [rad], reached by the step ``step_before`` (n,) [rad]: from ``guess``
+    (K, n), :data:`PLAN_ITERATIONS` Gauss-Newton steps of the cost of :func:`optimise`, each a
+    QP (DAQP) within the joint limits, within ``max_step`` (n,) [rad] a tick, and within
+    :data:`PLAN_TRUST_RAD` of the last iterate. An iteration whose QP fails keeps the last."""
+    import daqp
+
+    lower, upper = nao.limits(chain)
+    K, n = guess.shape
+    m = K * n
+    D, A2, H_motion = _window_matrices(K, n)
+    sense = np.zeros(2 * m, dtype=np.int32)
+    Q = np.clip(np.asarray(guess, dtype=float), lower, upper)
+    for _ in range(PLAN_ITERATIONS):
+        H = H_motion.copy()
+        steps = np.diff(np.vstack([q_before, Q]), axis=0).reshape(-1)  # (m,)
+        changes = steps - np.r_[step_before, steps[:-n]]
+        f = PLAN_SPEED_WEIGHT * D.T @ steps + PLAN_ACCEL_WEIGHT * A2.T @ changes
+        for k in range(K):
+            p, J = reach.position_jacobian(chain, Q[k])
+            s = slice(k * n, (k + 1) * n)
+            H[s, s] += J.T @ J
+            f[s] += J.T @ (p - goals[k])
+            e = p - goals[k]  # [m]
+            size = max(float(np.linalg.norm(e)), 1e-9)
+            J_peak = (size * np.eye(3) + np.outer(e, e) / size) @ J / PLAN_PEAK_M  # d(e |e| / peak)/dq
+            H[s, s] += J_peak.T @ J_peak
+            f[s] += J_peak.T @ (e * size / PLAN_PEAK_M)
+        flat = Q.reshape(-1)
+        upper_all = np.r_[np.minimum(np.tile(upper, K) - flat, PLAN_TRUST_RAD), np.tile(max_step, K) - steps]
+        lower_all = np.r_[
+            np.maximum(np.tile(lower, K) - flat, -PLAN_TRUST_RAD), -np.tile(max_step, K) - steps
+        ]
+        x, _, status, _ = daqp.solve(H, f, D.copy(), upper_all, lower_all, sense)  # DAQP wants writable
+        if status < 1 or not np.all(np.isfinite(x)):
+            break
+        Q = Q + np.asarray(x).reshape(K, n)
+    return _feasible(Q, q_before, max_step, lower, upper)
+
+
+def _feasible(
+    Q: FloatArray, q_before: FloatArray, max_step: FloatArray, lower: FloatArray, upper: FloatArray
+) -> FloatArray:
+    """``Q`` (K, n) [rad] made a motion within the joint limits and ``max_step`` (n,) [rad] a
+    tick from ``q_before`` (n,), tick by tick (a QP's answer is so within its tolerance)."""
+    out = np.empty_like(Q)
+    q = q_before
+    for k in range(len(Q)):
+        q = np.clip(np.clip(Q[k], q - max_step, q + max_step), lower, upper)
+        out[k] = q
+    return out
+
+
+def optimise(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatArray) -> FloatArray:
+    """(K, n) the planned postures [rad] of one arm for its reachable targets of the ticks
+    ``goals`` (K, 3) [m, torso frame], from ``q_start`` (n,) [rad] (the posture before the
+    first tick), each tick within ``max_step`` (n,) [rad] of the last and within the joint
+    limits: the motion minimising, over every tick, the cost of the hand's distance from the
+    tick's target (squared, plus its fourth power over :data:`PLAN_PEAK_M` squared) plus
+    :data:`PLAN_SPEED_WEIGHT` times the squared joint step and :data:`PLAN_ACCEL_WEIGHT` times
+    the squared change of the step. Solved in windows of
+    :data:`PLAN_WINDOW` ticks that overlap (receding horizon: each keeps its first
+    :data:`PLAN_COMMIT` ticks; the next starts from the last of them, from its rest and the
+    greedy follower's continuation, :func:`follow`)."""
+    goals = np.asarray(goals, dtype=float).copy()
+    for k in range(len(goals)):  # a tick without a target holds the last one
+        if not np.all(np.isfinite(goals[k])):
+            goals[k] = goals[k - 1] if k else np.nan
+    lower, upper = nao.limits(chain)
+    q_before = np.clip(np.asarray(q_start, dtype=float), lower, upper)
+    if not np.all(np.isfinite(goals)):
+        return np.tile(q_before, (len(goals), 1))
+    T, n = len(goals), len(q_before)
+    out = np.empty((T, n))
+    step_before = np.zeros(n)
+    guess = follow(chain, goals[:PLAN_WINDOW], q_before, max_step)
+    s = 0
+    while s < T:
+        K = min(PLAN_WINDOW, T - s)
+        solved = _window(chain, q_before, step_before, guess[:K], goals[s : s + K], max_step)
+        c = min(PLAN_COMMIT, K)
+        out[s : s + c] = solved[:c]
+        step_before = solved[c - 1] - (solved[c - 2] if c > 1 else q_before)
+        q_before = solved[c - 1]
+        s += c
+        guess = solved[c:]
+        need = min(PLAN_WINDOW, T - s) - len(guess)
+        if need > 0:
+            start = guess[-1] if len(guess) else q_before
+            more = follow(chain, goals[s + len(guess) : s + len(guess) + need], start, max_step)
+            guess = np.vstack([guess, more])
+    return out
+
+
+@dataclass(frozen=True)
+class ArmPlan:
+    """The arms' plan of a clip: ``postures`` {arm chain: (K, n) joint angles [rad]} of the
+    ticks ``k`` = 0.. at ``k * dt`` from the clip's first frame (:func:`optimise`)."""
+
+    postures: dict[str, FloatArray]
+
+    def posture(self, chain: str, k: int) -> FloatArray | None:
+        """(n,) the planned posture [rad] of tick ``k`` (the last one past the end), or None
+        where it is not finite."""
+        postures = self.postures[chain]
+        q = postures[min(max(k, 0), len(postures) - 1)]
+        return q if np.all(np.isfinite(q)) else None
+
+    def command(
+        self, chain: str, k: int, q: FloatArray, dt: float, max_step: FloatArray
+    ) -> FloatArray | None:
+        """(n,) the arm's next joint angles [rad] at tick ``k`` from its posture ``q`` (n,)
+        [rad]: the plan's step of the tick, plus :data:`PLAN_REJOIN_PER_S` times ``dt`` [s] of
+        the way back to the plan's posture of the tick before (an arm the safety slowed, or the
+        law moved while the torso rocked, rejoins the plan smoothly), at most ``max_step`` (n,)
+        [rad] on any joint. On the plan, the plan's posture. None where the plan has no finite
+        posture."""
+        now, before = self.posture(chain, k), self.posture(chain, k - 1)
+        if now is None or before is None:
+            return None
+        rejoin = min(PLAN_REJOIN_PER_S * dt, 1.0)
+        step = (now - before) + rejoin * (before - q)
+        return np.asarray(q + np.clip(step, -max_step, max_step))
 
 
 def tick_goals(
@@ -133,9 +260,11 @@ def tick_goals(
     from naoteleop.controller.tick import Controller
 
     planner = Controller(config, initial_angles, has_imu=False)
+    planner.plan_basins()
     times = np.asarray(motion.times, dtype=float) - float(motion.times[0])
     goals = {c: np.full((n_ticks, 3), np.nan) for c in ARM_CHAINS}
     next_frame = 0
+    first_postures: dict[str, FloatArray] = {}
     for k in range(n_ticks):
         t = k * config.dt
         last = int(np.searchsorted(times, t + 1e-9, side="right")) - 1
@@ -145,6 +274,7 @@ def tick_goals(
             if planner.frame is not None and planner.frame_t == t:
                 for chain in ARM_CHAINS:  # the arm at its point: the next search starts there
                     planner.q[planner.slices[chain]] = planner.reach_q[chain]
+                    first_postures.setdefault(chain, planner.reach_q[chain].copy())
         if planner.frame is not None:
             for chain in ARM_CHAINS:
                 goals[chain][k] = planner.frame.points[chain]
@@ -153,13 +283,12 @@ def tick_goals(
     for chain in ARM_CHAINS:
         tracked = np.all(np.isfinite(goals[chain]), axis=1)
         goals[chain][: int(np.argmax(tracked))] = goals[chain][int(np.argmax(tracked))]
-    last_postures = {c: planner.reach_q[c].copy() for c in ARM_CHAINS}
-    return goals, last_postures, {c: planner.safety.max_step[planner.slices[c]] for c in ARM_CHAINS}
+    return goals, first_postures, {c: planner.safety.max_step[planner.slices[c]] for c in ARM_CHAINS}
 
 
 def plan_arms(
     motion: Motion, config: ControllerConfig, initial_angles: Mapping[str, float], n_ticks: int
-) -> dict[str, FloatArray] | None:
+) -> ArmPlan | None:
     """{arm chain: (n_ticks, 3) early hands [m, torso frame]} of a run of ``motion`` with
     ``config`` from ``initial_angles`` {joint: rad}, tick ``k`` at ``k * config.dt`` from the
     first frame (:func:`plan_arm` on :func:`tick_goals`, each joint moving at most the
@@ -167,5 +296,5 @@ def plan_arms(
     found = tick_goals(motion, config, initial_angles, n_ticks)
     if found is None:
         return None
-    goals, last, max_step = found
-    return {chain: plan_arm(chain, goals[chain], last[chain], max_step[chain]) for chain in ARM_CHAINS}
+    goals, first, max_step = found
+    return ArmPlan({c: optimise(c, goals[c], first[c], max_step[c]) for c in ARM_CHAINS})

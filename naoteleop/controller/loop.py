@@ -210,6 +210,8 @@ def _run(
             config, state.angles, has_imu=robot.has_imu, arm_servo_lag_s=robot.arm_servo_lag_s
         )
         controller.arm_plan = arm_plan
+        if arm_plan is not None:
+            controller.plan_basins()
         state = _get_ready(
             robot, controller, _first_frames(motion, feed, opts.ready_s), opts, pacer, state, watch
         )

@@ -85,10 +85,10 @@ class Controller:
         if self.balancer is not None:
             self.balancer.reset(self._angles(self.q))
         self.frame: TargetFrame | None = None  # the freshest valid targets
-        # {arm: (K, 3) [m, torso frame]} early hands of ticks k = 0.. planned from a whole clip
-        # (:func:`naoteleop.controller.lookahead.plan_arms`; :func:`~.lookahead.aim`), or None
-        # (a live feed: the arms follow on line)
-        self.arm_plan: dict[str, FloatArray] | None = None
+        # the arms' postures of ticks k = 0.. planned from a whole clip, which the arms follow
+        # (:func:`naoteleop.controller.lookahead.plan_arms`), or None (a live feed, or no plan:
+        # the solver's law moves the arms on line)
+        self.arm_plan: lookahead.ArmPlan | None = None
         self.frame_period = 1.0 / 30.0  # [s], measured from the frames' times
         self.reach_q = {c: self.q[self.slices[c]].copy() for c in ARM_CHAINS}  # the closest points'
         # postures [rad] (ArmReach's; :meth:`reachable`) and their joint velocity [rad/s]
@@ -127,6 +127,13 @@ class Controller:
         return dict(zip(JOINT_NAMES, q.tolist(), strict=True))
 
     # --- inputs --------------------------------------------------------------------------------
+
+    def plan_basins(self) -> None:
+        """The arm targets' basin kept at :data:`PLANNED_BASIN_COST_M`, not
+        :data:`REACH_BASIN_COST_M`: for a clip's plan (:mod:`.lookahead`), whose arm moves
+        between basins within its speed limits, and for its planner."""
+        self.reach.max_posture_cost_m = PLANNED_BASIN_COST_M
+        self.reach.posture_cost_m_rad = PLANNED_BASIN_COST_M / 1.5
 
     def reachable(self, frame: TargetFrame) -> TargetFrame:
         """``frame`` with each arm target moved to the closest point the arm can reach (the raw
@@ -243,16 +250,21 @@ class Controller:
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal  # the reachable target (the logs' and the errors')
                 goal = goal + v * lead
-                if mode == "track" and self.arm_plan is not None:  # a clip's look-ahead plan
+                planned_q = None  # a clip's look-ahead plan: the arm follows its postures ...
+                if mode == "track" and self.arm_plan is not None and not self.rocking():
                     k = round((t + lead) / cfg.dt)
-                    goal, v = lookahead.aim(goal, v, self.arm_plan[chain], k, cfg.dt)
+                    planned_q = self.arm_plan.command(
+                        chain, k, self.q[idx], cfg.dt, self.safety.max_step[idx]
+                    )
                 hand_velocities[chain] = v
                 if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
                     desired[idx] = [measured[n] for n in nao.joint_names(chain)]
                     continue
                 if self.wholebody is not None:
                     continue
-                if mode == "track":  # a hold keeps the arm's posture (desired = the last command)
+                if planned_q is not None:  # the safety layer keeps it within the speed limits
+                    desired[idx] = planned_q
+                elif mode == "track":  # a hold keeps the arm's posture (desired = the last command)
                     desired[idx] = self.arm_step(chain, goal, v, ahead + lead)
             requested = frame.support
             swing_offset = self._swing_offset(frame)
@@ -566,6 +578,14 @@ class Controller:
             return self._wb_stepped
         return self.balancer is not None and self.balancer.stepped
 
+    def rocking(self) -> bool:
+        """Whether the torso rocks enough (its tilt's deviation, last measured) that the tilt
+        safety slows the arms (:func:`arm_speed_scale`). A clip's plan is then left for the
+        solver's law toward the tick's target, slowed: the plan's posture, slowed, measured worse
+        (MuJoCo, dq, arm max vs the reference: lr_punches 253 mm against 207, cmu_131_03 216
+        against 180), and followed unslowed the MuJoCo NAO fell (mixamo_01_01_fast)."""
+        return arm_speed_scale(math.nan, self.tilt_deviation_rad()) < 1.0
+
     def tilt_deviation_rad(self) -> float:
         """The balance's torso tilt deviation from its reset [rad] (NaN: not measured, no balance,
         or the ``wb`` solver)."""
@@ -645,6 +665,13 @@ closer by more than this [m] (:class:`naoteleop.reach.ArmReach`'s ``max_posture_
 posture 1.5 rad or more from the arm's costs all of it, a nearer one proportionally less):
 turning the arm over through 2.4 rad of ElbowYaw for a point 13 mm closer (NAO's right arm raised
 sideways to its ShoulderRoll limit, synthetic:right-arm-raise) is worse than the 13 mm."""
+
+
+PLANNED_BASIN_COST_M = 0.004
+"""... and with a clip's plan, unless it is closer by more than this [m] (ArmReach's own default):
+the plan moves the arm from one basin to the next within the speed limits, and a target held in
+its basin 15 mm from the closest point kept the plan's arm there (mixamo_tpose_131_03's right arm
+at 3.05-3.13 s, 5-15 mm from the independent reference; with this, within 5 mm)."""
 
 
 REACH_FLIP_RAD = 0.3
