@@ -37,8 +37,13 @@ Tried and dropped:
   hand is itself far from the target);
 * a minimax cost (the largest error of a window, as an epigraph variable, or iteratively
   reweighted squares): the receding windows then traded ticks already kept for the window's
-  peak, lr_punches 57-103 mm against 65 for squares; the whole clip at once (OSQP, squares) did
-  no better than the windows (66 / 51 mm on lr_punches' arms, against 65 / 51).
+  peak, lr_punches 57-103 mm against 65 for squares (the plan's own hands); the whole clip at
+  once (OSQP, squares) did no better than the windows (66 / 51 mm on lr_punches' arms, against
+  65 / 51);
+* a fourth-power term beside the squares (``|e|^4 / (20 mm)^2``, Gauss-Newton on ``e |e|``):
+  the corpus' kinematic maxima fell (``bench/real_motion.py``: lr_punches 35 mm, the held-out
+  clips 42 and 53), but mixamo_arm_swings rose from 36 to 109 mm: without a test that a step
+  lowers the cost, an iteration went to a worse minimum.
 
 Only a clip can be planned (a live source has no future); :func:`naoteleop.controller.run` plans
 a :class:`~naoteleop.skeleton.Motion` when ``ControllerConfig.look_ahead`` is on and the solver is
@@ -65,11 +70,6 @@ LOOK_AHEAD_ITERATIONS = 8
 guess of the ticks each window adds."""
 PLAN_REJOIN_PER_S = 10.0
 """Rate [1/s] at which an arm off its plan returns to it (:meth:`ArmPlan.command`)."""
-PLAN_PEAK_M = 0.02
-"""Each tick's cost is ``|e|^2 + |e|^4 / PLAN_PEAK_M^2`` for its hand error ``e`` [m]: past this
-the fourth power rules, so that a large error weighs more than several small ones (kinematic,
-dq, lr_punches arm max vs the independent reference: 69 mm with squares alone, 64 with 0.03,
-56 with 0.02, 58 with 0.01)."""
 PLAN_WINDOW = 30
 """Ticks of each window of the plan's optimisation (:func:`optimise`): 0.3 s at 100 Hz."""
 PLAN_COMMIT = 10
@@ -145,11 +145,6 @@ def _window(
             s = slice(k * n, (k + 1) * n)
             H[s, s] += J.T @ J
             f[s] += J.T @ (p - goals[k])
-            e = p - goals[k]  # [m]
-            size = max(float(np.linalg.norm(e)), 1e-9)
-            J_peak = (size * np.eye(3) + np.outer(e, e) / size) @ J / PLAN_PEAK_M  # d(e |e| / peak)/dq
-            H[s, s] += J_peak.T @ J_peak
-            f[s] += J_peak.T @ (e * size / PLAN_PEAK_M)
         flat = Q.reshape(-1)
         upper_all = np.r_[np.minimum(np.tile(upper, K) - flat, PLAN_TRUST_RAD), np.tile(max_step, K) - steps]
         lower_all = np.r_[
@@ -179,10 +174,9 @@ def optimise(chain: str, goals: FloatArray, q_start: FloatArray, max_step: Float
     """(K, n) the planned postures [rad] of one arm for its reachable targets of the ticks
     ``goals`` (K, 3) [m, torso frame], from ``q_start`` (n,) [rad] (the posture before the
     first tick), each tick within ``max_step`` (n,) [rad] of the last and within the joint
-    limits: the motion minimising, over every tick, the cost of the hand's distance from the
-    tick's target (squared, plus its fourth power over :data:`PLAN_PEAK_M` squared) plus
-    :data:`PLAN_SPEED_WEIGHT` times the squared joint step and :data:`PLAN_ACCEL_WEIGHT` times
-    the squared change of the step. Solved in windows of
+    limits: the motion minimising, over every tick, the squared distance of the hand from the
+    tick's target plus :data:`PLAN_SPEED_WEIGHT` times the squared joint step and
+    :data:`PLAN_ACCEL_WEIGHT` times the squared change of the step. Solved in windows of
     :data:`PLAN_WINDOW` ticks that overlap (receding horizon: each keeps its first
     :data:`PLAN_COMMIT` ticks; the next starts from the last of them, from its rest and the
     greedy follower's continuation, :func:`follow`)."""

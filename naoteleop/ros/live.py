@@ -350,7 +350,7 @@ class LiveDriver:
         self.controller = Controller(
             self.config,
             self.state.angles,
-            has_imu=self.robot.name != "kinematic",
+            has_imu=self.robot.has_imu,
             arm_servo_lag_s=self.robot.arm_servo_lag_s,
         )
         return self.state
