@@ -144,8 +144,10 @@ def long_motion_bag(path: Path, repeats: int = 60) -> Path:
 def test_live_view_moves_and_stays_on_loopback(tmp_path: Path) -> None:
     bag = long_motion_bag(tmp_path / "both-arms-x60")
     with Browser(*SIZE, timeout_s=CALL_TIMEOUT_S) as browser:
+        # on line: the look-ahead plan of a 7-minute clip takes minutes before the run starts,
+        # and this test is about the view of a running robot
         served = Served(
-            ["run", "--source", str(bag), "--realtime", "--quiet",
+            ["run", "--source", str(bag), "--realtime", "--quiet", "--no-look-ahead",
              "--view", "127.0.0.1:0", "--out", str(tmp_path / "run")]
         )  # fmt: skip
         try:
