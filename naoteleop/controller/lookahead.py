@@ -24,8 +24,9 @@ capture-point slowing and the servo lead apply as to any command), except while 
 by the tilt safety as without a plan, and the arm rejoins the plan after. Following the planned
 *hands* with the seed's law instead measured worse: the law resolves the arm's redundancy by its
 own pseudo-inverse, which leaves the plan's joint path, so that the speed limits bind elsewhere
-(kinematic, dq, arm error max vs the independent reference, mm: mixamo_arm_swings 77 on the plan's
-hands, 55 with the law's null space pulled onto the plan's postures, 36 on the postures). So on a
+(kinematic, dq, arm error max vs the independent reference, mm, in diagnostic runs while this
+plan was built: mixamo_arm_swings 77 on the plan's hands, 55 with the law's null space pulled
+onto the plan's postures, 36 on the postures). So on a
 clip the solver's law (``dq``/``matrix``) moves the legs and a live source's arms, not a clip's
 arms (``--no-look-ahead`` gives the law on line).
 
@@ -33,8 +34,8 @@ Tried and dropped:
 
 * (before this plan) a greedy follower run backward in time from the last target, the goal moved
   0.3 of the way toward its early hand: kinematic maxima 62 (lr_punches) and 77 mm
-  (mixamo_arm_swings), against 69 and 36 here; aiming fully at it, 128 on lr_punches (the early
-  hand is itself far from the target);
+  (mixamo_arm_swings), against 41 and 27 with this plan (``bench/real_motion.py``); aiming
+  fully at it, 128 on lr_punches (the early hand is itself far from the target);
 * a minimax cost (the largest error of a window, as an epigraph variable, or iteratively
   reweighted squares): the receding windows then traded ticks already kept for the window's
   peak, lr_punches 57-103 mm against 65 for squares (the plan's own hands); the whole clip at
@@ -249,7 +250,8 @@ def tick_goals(
     the freshest frame of ``motion`` not later than it, as :func:`naoteleop.controller.run` does,
     its arms kept at their closest points' postures (where the next frame's search starts from in
     a run that keeps up). Returns ({arm: (n_ticks, 3) [m, torso frame]}, {arm: (n,) the posture
-    [rad] of the last target}, {arm: (n,) the controller's joint travel [rad] a tick}), or None
+    [rad] of the first target, where the ready phase leaves the arm}, {arm: (n,) the
+    controller's joint travel [rad] a tick}), or None
     when no frame tracks both arms. Ticks before the first tracked frame take its targets."""
     from naoteleop.controller.tick import Controller
 
@@ -283,10 +285,10 @@ def tick_goals(
 def plan_arms(
     motion: Motion, config: ControllerConfig, initial_angles: Mapping[str, float], n_ticks: int
 ) -> ArmPlan | None:
-    """{arm chain: (n_ticks, 3) early hands [m, torso frame]} of a run of ``motion`` with
-    ``config`` from ``initial_angles`` {joint: rad}, tick ``k`` at ``k * config.dt`` from the
-    first frame (:func:`plan_arm` on :func:`tick_goals`, each joint moving at most the
-    controller's speed limit a tick), or None when no frame tracks both arms."""
+    """The :class:`ArmPlan` of a run of ``motion`` with ``config`` from ``initial_angles``
+    {joint: rad}, tick ``k`` at ``k * config.dt`` from the first frame (:func:`optimise` on
+    :func:`tick_goals`, each joint moving at most the controller's speed limit a tick), or None
+    when no frame tracks both arms."""
     found = tick_goals(motion, config, initial_angles, n_ticks)
     if found is None:
         return None

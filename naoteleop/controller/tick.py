@@ -244,14 +244,16 @@ class Controller:
             latency = float(state.extra.get("latency_s", 0.0))
             lead = min(latency, MAX_LEAD_S) if math.isfinite(latency) and latency > 0.0 else 0.0
             hand_velocities = {}
+            # a clip's look-ahead plan: the arms follow its postures, unless the torso rocks
+            follow_plan = mode == "track" and self.arm_plan is not None and not self.rocking()
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
                 goal = frame.points[chain] + v * ahead
                 targets[chain] = goal  # the reachable target (the logs' and the errors')
                 goal = goal + v * lead
-                planned_q = None  # a clip's look-ahead plan: the arm follows its postures ...
-                if mode == "track" and self.arm_plan is not None and not self.rocking():
+                planned_q = None
+                if follow_plan and self.arm_plan is not None:
                     k = round((t + lead) / cfg.dt)
                     planned_q = self.arm_plan.command(
                         chain, k, self.q[idx], cfg.dt, self.safety.max_step[idx]
