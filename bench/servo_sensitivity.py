@@ -40,6 +40,25 @@ VARIANTS: dict[str, dict[str, float]] = {
 kv x0.3 were added after, as a check beyond what it was chosen on."""
 
 
+def _plan_once() -> None:
+    """From now on this worker's :func:`naoteleop.controller.lookahead.plan_arms` plans once per
+    config (the clip run next is the same for every variant; the plan depends on the clip and
+    the config, not on the servos)."""
+    from naoteleop.controller import lookahead
+
+    planner = getattr(lookahead.plan_arms, "__wrapped__", lookahead.plan_arms)
+    plans: dict[Any, Any] = {}
+
+    def plan_arms(motion: Any, config: Any, initial: Any, n_ticks: int, **options: Any) -> Any:
+        key = (repr(config), repr(sorted(initial.items())), n_ticks, repr(sorted(options.items())))
+        if key not in plans:
+            plans[key] = planner(motion, config, initial, n_ticks, **options)
+        return plans[key]
+
+    plan_arms.__wrapped__ = planner  # type: ignore[attr-defined]
+    lookahead.plan_arms = plan_arms  # type: ignore[assignment]
+
+
 def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
     from naoteleop import controller, sources
     from naoteleop.robots import mujoco_model
@@ -50,6 +69,7 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
         "leg_kv": mujoco_model.LEG_KV, "arm_kv": mujoco_model.ARM_KV,
     }  # fmt: skip
     motion = sources.load(str(CORPUS / clip["file"]))
+    _plan_once()  # a fresh cache for this clip
     rows = []
     for variant, factors in VARIANTS.items():
         gains = {k: v * factors.get(k, 1.0) for k, v in nominal.items()}

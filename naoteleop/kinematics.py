@@ -497,7 +497,56 @@ def com(angles: Mapping[str, float]) -> FloatArray:
 def com_jacobian(chain_name: str, angles: Mapping[str, float]) -> FloatArray:
     """(3, n) d(whole-body CoM in the torso frame) / d(q of ``chain_name``) [m/rad]."""
     _check_angle_names(angles)
-    q = _chain_q(chain_name, angles)
+    return chain_com(chain_name, _chain_q(chain_name, angles))[1]
+
+
+def joint_inertia(chain_name: str, q: ArrayLike) -> FloatArray:
+    """(n,) the diagonal of the chain's joint-space inertia at ``q`` (n,) [rad], the torso held
+    still [kg m^2]: per joint, the inertia about its axis of the links it moves (URDF masses and
+    inertias), plus its rotor's (:data:`naoteleop.nao.ARM_ROTOR_INERTIA`, ``LEG_ROTOR_INERTIA``)."""
+    q = check_q(chain_name, q)
+    index, masses, coms = _link_tables()[chain_name]
+    inertias, R_zero_links, rotor = _link_inertias()[chain_name]
+    frames = joint_frames(chain_name, q)
+    link_frames = frames[index]
+    positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
+    # a link frame is torso-aligned at q = 0 and turns with its MDH frame
+    R_links = link_frames[:, :3, :3] @ R_zero_links  # (k, 3, 3)
+    axes, origins = frames[: len(q), :3, 2], frames[: len(q), :3, 3]  # (n, 3)
+    levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])  # (n, k, 3)
+    local = np.einsum("kji,nj->nki", R_links, axes)  # each axis in each link's axes, (n, k, 3)
+    about = masses * np.einsum("nki,nki->nk", levers, levers) + np.einsum(
+        "nki,kij,nkj->nk", local, inertias, local
+    )
+    moved = index[None, :] >= np.arange(len(q))[:, None]  # (n, k)
+    return np.asarray(rotor + np.sum(about * moved, axis=1))
+
+
+@cache
+def _link_inertias() -> dict[str, tuple[FloatArray, FloatArray, float]]:
+    """Per chain: ((k, 3, 3) its links' inertia tensors about their CoMs, link axes, in the order
+    of :func:`_link_tables`; (k, 3, 3) the transposed zero-pose rotations of their MDH frames;
+    the rotor inertia of a joint [kg m^2])."""
+    out = {}
+    for chain_name in nao.ALL_CHAINS:
+        model = nao.chain(chain_name)
+        index = _link_tables()[chain_name][0]
+        tensors = []
+        for link in nao.LINKS:
+            if link.joint in model.joints:
+                ixx, iyy, izz, ixy, ixz, iyz = link.inertia
+                tensors.append([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        zero = joint_frames(chain_name, np.zeros(model.dof))[index][:, :3, :3]
+        rotor = nao.LEG_ROTOR_INERTIA if chain_name.endswith("Leg") else nao.ARM_ROTOR_INERTIA
+        out[chain_name] = (np.array(tensors, dtype=float), np.transpose(zero, (0, 2, 1)), rotor)
+    return out
+
+
+def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The links of ``chain_name`` at its joint angles ``q`` (n,) [rad]: ((3,) their share of the
+    whole-body CoM in the torso frame, their mass-weighted CoM over the robot's whole mass [m];
+    (3, n) its Jacobian [m/rad], equal to d(whole-body CoM) / dq)."""
+    q = check_q(chain_name, q)
     index, masses, coms = _link_tables()[chain_name]
     frames = joint_frames(chain_name, q)
     link_frames = frames[index]
@@ -507,4 +556,4 @@ def com_jacobian(chain_name: str, angles: Mapping[str, float]) -> FloatArray:
         moved = index >= j
         axis, origin = frames[j, :3, 2], frames[j, :3, 3]
         J[:, j] = masses[moved] @ np.cross(axis, positions[moved] - origin)
-    return J / nao.TOTAL_MASS
+    return masses @ positions / nao.TOTAL_MASS, J / nao.TOTAL_MASS

@@ -297,3 +297,33 @@ def _assert_same_polygon(a: np.ndarray, b: np.ndarray, tolerance_m: float = 1e-1
     for p, poly in [(p, b) for p in a] + [(p, a) for p in b]:
         assert abs(balance.signed_margin(p, poly)) < tolerance_m
     assert _area(a) == pytest.approx(_area(b), abs=100 * tolerance_m**2 + 1e-14)
+
+
+def test_the_feet_follow_the_arms_fast_com_motion_and_let_the_slow_part_go() -> None:
+    """``"capture"``: a step of both arms' commanded joints (``arm_angles``) moves the feet
+    (:attr:`Balancer.momentum_shift`, ground axes, no tilt measured) by ``momentum_gain`` times
+    the whole-body CoM's change (``kinematics.com`` at the two postures: the body's FK, not the
+    per-chain share the balancer sums), and the shift fades with ``momentum_filter_s`` (below
+    2 % of it after 2 s); the seed's ``"static"`` balance moves nothing for it."""
+    start = dict(START_POSTURE)
+    raised = dict(start)  # both arms forward (mirrored: the rolls and elbow yaws change sign)
+    raised.update(LShoulderPitch=-0.6, LShoulderRoll=0.1, LElbowYaw=-1.0, LElbowRoll=-0.9)
+    raised.update(RShoulderPitch=-0.6, RShoulderRoll=-0.1, RElbowYaw=1.0, RElbowRoll=0.9)
+    arms = {n: raised[n] for c in ("LArm", "RArm") for n in nao.joint_names(c)}
+    expected = kinematics.com(raised) - kinematics.com(start)
+    for method in ("capture", "static"):
+        b = balance.Balancer("dq", 0.01, method=method)
+        b.reset(start)
+        for _ in range(20):
+            b.update(start, "double")
+        b.update(start, "double", arm_angles=arms)
+        if method == "static":
+            assert np.allclose(b.momentum_shift, 0.0)
+            continue
+        R = np.asarray(b.R_ground_torso0)
+        want = b.momentum_gain * (R @ expected)[:2] * (1.0 - 0.01 / (0.01 + b.momentum_filter_s))
+        np.testing.assert_allclose(b.momentum_shift, want, rtol=0.02, atol=1e-5)
+        assert np.linalg.norm(want) > 0.003  # the arms' raise moves the CoM by millimetres
+        for _ in range(200):
+            b.update(start, "double", arm_angles=arms)
+        assert np.linalg.norm(b.momentum_shift) < 0.02 * np.linalg.norm(want)

@@ -146,3 +146,23 @@ def test_fast_jumps_end_standing_with_other_leg_servos(servo: dict[str, float]) 
     metrics, _, torso_z = _mujoco_run(motion, servo, solver="dq")
     assert metrics["fell"] is False, metrics.get("fall_reason")
     assert torso_z > 0.28
+
+
+def test_the_arms_momentum_compensation_keeps_fast_jumps_standing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CMU 01_01 at twice its speed (mixamo_01_01_fast: jumps with both arms swinging) on the
+    MuJoCo NAO as modelled, dq. With the balance's compensation of the arms' fast motion switched
+    off (the feet no longer move with the arms' CoM share), the arms' reaction rocks the robot
+    over (at about 10 s on this machine; the tilt safety only slows the arms past 4.9 degrees);
+    with it, the run ends standing and both arms stay within 80 mm of their targets (MuJoCo's
+    measured joints, the run's own metrics)."""
+    from naoteleop.balance.balancer import Balancer
+
+    motion = load(str(ROOT / "data" / "corpus" / "mixamo_01_01_fast.bvh"))
+    metrics, _, torso_z = _mujoco_run(motion, solver="dq")
+    assert metrics["fell"] is False, metrics.get("fall_reason")
+    assert torso_z > 0.28
+    worst = max(metrics["chains"][c]["max_error_m"] for c in ("LArm", "RArm"))
+    assert worst < 0.08, worst
+    monkeypatch.setattr(Balancer, "_compensate_arms", lambda self, angles, rows: None)
+    uncompensated, _, _ = _mujoco_run(motion, solver="dq")
+    assert uncompensated["fell"] is True

@@ -70,6 +70,32 @@ def test_link_inertias_are_the_tables() -> None:
         np.testing.assert_allclose(np.sort(m.body_inertia[body]), np.linalg.eigvalsh(tensor), rtol=1e-6)
 
 
+def test_joint_inertia_is_the_diagonal_of_mujocos_mass_matrix() -> None:
+    """``kinematics.joint_inertia`` (the plan's torque limits divide by it) against MuJoCo's own
+    joint-space inertia (``mj_fullM``, its rotors' armature included) at random postures of every
+    chain, the base held: each diagonal entry of the chain's joints within 1e-9 kg m^2."""
+    import mujoco
+
+    from naoteleop import kinematics
+
+    m = build_model()
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(3)
+    for chain in nao.ALL_CHAINS:
+        names = nao.joint_names(chain)
+        lower, upper = nao.limits(chain)
+        for _ in range(5):
+            q = rng.uniform(lower, upper)
+            d.qpos[:] = m.qpos0
+            for name, value in zip(names, q, strict=True):
+                d.qpos[m.jnt_qposadr[m.joint(name).id]] = value
+            mujoco.mj_forward(m, d)
+            M = np.zeros((m.nv, m.nv))
+            mujoco.mj_fullM(m, d, M)  # this MuJoCo: (model, data, destination)
+            dofs = [m.jnt_dofadr[m.joint(name).id] for name in names]
+            np.testing.assert_allclose(kinematics.joint_inertia(chain, q), M[dofs, dofs], atol=1e-9)
+
+
 def test_joint_limits_and_torque_limits() -> None:
     m = build_model()
     for name in nao.BODY_JOINTS:

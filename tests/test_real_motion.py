@@ -286,11 +286,18 @@ def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_li
     a, b = (ref.gripper_positions("RArm", q)[0] for q in (q_a, q_b))
     goals = np.vstack([np.tile(a, (100, 1)), np.tile(b, (100, 1))])
     max_step = np.full(5, 0.05)  # [rad] a tick
-    planned = lookahead.optimise("RArm", goals, q_a, max_step)
+    planned = lookahead.optimise("RArm", goals, q_a, max_step, 0.01)
     assert planned.shape == (200, 5)
     lower, upper = nao.limits("RArm")
     assert np.all((planned >= lower - 1e-12) & (planned <= upper + 1e-12))
     assert np.all(np.abs(np.diff(np.vstack([q_a, planned]), axis=0)) <= max_step + 1e-12)
+    # every joint's acceleration within its torque limit over its inertia (5 %: the QP's
+    # inertia taken at the first guess of its window)
+    changes = np.diff(np.vstack([q_a, q_a, planned]), n=2, axis=0)
+    effort = np.array([nao.JOINTS[j].effort for j in nao.joint_names("RArm")])
+    for k, q in enumerate(planned):
+        allowed = lookahead.PLAN_TORQUE_FRACTION * effort / kinematics.joint_inertia("RArm", q) * 1e-4
+        assert np.all(np.abs(changes[k]) <= 1.05 * allowed + 1e-12), (k, changes[k], allowed)
     hands = ref.gripper_positions("RArm", planned)
     error = np.linalg.norm(hands - goals, axis=1)
     assert error[:40].max() < 1e-3 and error[150:].max() < 1e-3, (error[:40].max(), error[150:].max())
@@ -308,7 +315,7 @@ def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_li
     assert error.max() < 0.7 * max(on_line), (error.max(), max(on_line))
     gap = goals.copy()
     gap[120:130] = np.nan  # no target for 0.1 s: the plan holds the last one
-    held = lookahead.optimise("RArm", gap, q_a, max_step)
+    held = lookahead.optimise("RArm", gap, q_a, max_step, 0.01)
     assert np.all(np.isfinite(held))
     assert np.all(np.abs(np.diff(np.vstack([q_a, held]), axis=0)) <= max_step + 1e-12)
 

@@ -22,6 +22,12 @@ Methods
       and lifts nothing (:attr:`Balancer.slowed`; the person's one-leg period ends without a
       lift: a refused lift for the run's metrics). Lifting at a walk's or a hop's tempo made the
       MuJoCo NAO roll over a sole's edge and fall in every such clip of the corpus;
+    * the arms' fast motion is compensated (``momentum_gain``): the feet move with the
+      high-passed CoM share of the arms' commanded joints (``arm_angles``), so that the torso
+      moves against the arms and the whole body's CoM stays put at the arms' tempo. A punch at
+      the speed limits shifts the arms' CoM share by about 9 mm in 0.1 s; uncompensated, the
+      ZMP its acceleration asks for leaves the sole and the MuJoCo NAO rocks over its heels or
+      toes (see ``momentum_gain``);
     * on one foot the CoM is held by the planned law, the swing foot slows as the capture point
       nears the support sole's edge, a foot lands no sooner than ``min_single_s`` after the lift
       and from a settled stance, a capture point that leaves the support sole lands the swing
@@ -195,6 +201,18 @@ class Balancer:
             differ because -0.8 on one foot as well let the one-leg stand (corpus
             ``biped_one_leg``) fall as simulated, and -0.8 on both feet with -0.5 on one did not
             [1].
+        momentum_gain: ``"capture"``: the feet move (relative to the torso, ground axes) by
+            this times the arms' CoM share (their mass-weighted CoM over the robot's mass,
+            :func:`naoteleop.kinematics.chain_com`) less its low-pass (``momentum_filter_s``):
+            the torso moves against the arms' fast motion. Keeping the horizontal moment of the
+            accelerated masses about the soles at zero gives about 1.8 (the arms' CoM about
+            0.40 m above the soles, the mass the legs move, 85 % of the robot's, about 0.26 m).
+            Diagnostic runs, MuJoCo, dq, the tilt safety's slowing off, arm max [mm]:
+            mixamo_01_01_fast fell at 0 and at -1.5, stood at 1.5 (50 / 69) and 2.0; lr_punches
+            128 at 1.5 and 2.0; with the slowing on, the torso's tilt on lr_punches stayed within
+            2 degrees at 1.5 (4.7 at 0) [1]. 0 turns it off.
+        momentum_filter_s: ``"capture"``: the time constant of that low-pass [s] (the CoM
+            feedback, ``com_gain``, takes over the arms' slow motion).
         press_m: ``"capture"``: a landing foot back in place but not on the floor (the robot
             tipped over the support sole's outer edge) goes on down, up to this far below its
             nominal place, at ``emergency_speed_mps`` [m].
@@ -253,6 +271,8 @@ class Balancer:
         press_m: float = 0.03,
         tilt_p_gain: float = -0.5,
         double_tilt_p_gain: float = -0.7,
+        momentum_gain: float = 1.5,
+        momentum_filter_s: float = 0.3,
     ) -> None:
         self.solver: ik.Method = ik.check_solver(solver)
         if method not in METHODS:
@@ -284,6 +304,8 @@ class Balancer:
         self.press_m = float(press_m)
         self.tilt_p_gain = float(tilt_p_gain)
         self.double_tilt_p_gain = float(double_tilt_p_gain)
+        self.momentum_gain = float(momentum_gain) if capture else 0.0
+        self.momentum_filter_s = float(momentum_filter_s)
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"Balancer: dt must be > 0 [s], got {dt}")
         self.dt = float(dt)
@@ -345,6 +367,8 @@ class Balancer:
         self.tilt_correction = np.zeros(2)  # (x, y) [rad]
         self.tilt_filtered = None
         self._tilt_p = (0.0, 0.0)  # the proportional part of the tilt correction (x, y) [rad]
+        self._arms_com_slow: FloatArray | None = None  # low-passed arms' CoM share, torso [m]
+        self.momentum_shift = np.zeros(2)  # the feet's compensation of the arms, ground axes [m]
         self.time = 0.0  # [s] since the reset
         self.plan: ShiftPlan | None = None
         self._plan_side: Side = "left"  # the sole the plan's points are relative to
@@ -400,11 +424,15 @@ class Balancer:
         torso_angle_x: float | None = None,
         torso_angle_y: float | None = None,
         anticipate: str | None = None,
+        arm_angles: Mapping[str, float] | None = None,
     ) -> BalanceOutput:
         """One tick; see the module docstring. ``angles`` are the measured joint angles (all
         joints: the arms' and head's move the CoM). ``anticipate``: ``"capture"`` only: with
         ``requested_support="double"``, a support the person is about to take (the support
-        detector's unconfirmed switch): the CoM starts shifting toward it, no foot lifts."""
+        detector's unconfirmed switch): the CoM starts shifting toward it, no foot lifts.
+        ``arm_angles``: ``"capture"`` only: the arms' joints as commanded this tick
+        {name: rad} (their fast motion is compensated, ``momentum_gain``); None: the measured
+        ones in ``angles``."""
         if not self._reset_done:
             self.reset(angles)
         request = check_support(requested_support)
@@ -427,6 +455,8 @@ class Balancer:
             R = heading_free_rows_of_transpose(soles[frame_side])
         geo = FootGeometry(R, soles, com_t.tolist(), self._sole_local_xy)
         self.time += self.dt
+        if self.momentum_gain:
+            self._compensate_arms(angles if arm_angles is None else {**angles, **arm_angles}, R)
         capture = self.method == "capture"
         capture_margin = None
         lift_margin = self.min_capture_margin_m
@@ -540,6 +570,21 @@ class Balancer:
         )
 
     # --- pieces ------------------------------------------------------------------------------
+
+    def _compensate_arms(self, angles: Mapping[str, float], R_rows: Sequence[Sequence[float]]) -> None:
+        """Set :attr:`momentum_shift` from the arms' CoM share at ``angles`` {joint: rad} (the
+        rows ``R_rows`` of the ground-from-torso rotation): ``momentum_gain`` times its change
+        faster than ``momentum_filter_s``."""
+        share = np.zeros(3)
+        for chain in ("LArm", "RArm"):
+            q = [float(angles.get(name, 0.0)) for name in nao.joint_names(chain)]
+            share += kinematics.chain_com(chain, q)[0]
+        slow = self._arms_com_slow
+        alpha = self.dt / (self.dt + self.momentum_filter_s)
+        slow = share.copy() if slow is None else slow + alpha * (share - slow)
+        self._arms_com_slow = slow
+        fast = np.asarray(R_rows, dtype=float) @ (share - slow)
+        self.momentum_shift = self.momentum_gain * fast[:2]
 
     def _filtered_tilt(self, torso_angle_x: float | None, torso_angle_y: float | None) -> Point | None:
         """The low-pass filtered torso inclination (x, y) [rad], or None where it is not measured."""
@@ -748,8 +793,8 @@ class Balancer:
         """Sole position targets in the torso frame from the shift, the swing offset and the
         tilt correction (which turns the torso about its own origin, not about the feet), given
         the rows of :meth:`_ground_torso_goal_rows`:
-        ``R_goal^T (R_ground_torso0 nominal + shift [+ swing offset])``."""
-        sx, sy = self.foot_shift.tolist()
+        ``R_goal^T (R_ground_torso0 nominal + shift + momentum shift [+ swing offset])``."""
+        sx, sy = (self.foot_shift + self.momentum_shift).tolist()
         swing = OTHER_SIDE[self.support] if self.support in ("left", "right") else None
         (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = R_goal
         targets = {}

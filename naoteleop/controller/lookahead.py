@@ -15,8 +15,9 @@ over the ticks as the run holds them, :func:`tick_goals`), plus small costs on t
 and their changes, with every step within the joints' speed limits (the safety layer's, a tick)
 and every posture within the joint limits. It is solved in overlapping windows of 0.3 s
 (receding horizon), each by a few Gauss-Newton iterations whose QP (DAQP, the ``wb`` solver's)
-keeps the limits exactly. Where the arm keeps up, the planned hand is on the target; before a
-move too fast for it, the arm starts early.
+keeps the limits exactly. On a robot with a body, each joint's acceleration is limited too, by its
+torque limit over its inertia (:data:`PLAN_TORQUE_FRACTION`). Where the arm keeps up, the
+planned hand is on the target; before a move too fast for it, the arm starts early.
 
 The run's arms then follow the planned postures (:meth:`ArmPlan.command`; the safety layer, the
 capture-point slowing and the servo lead apply as to any command), except while the torso rocks
@@ -60,7 +61,7 @@ from functools import cache
 
 import numpy as np
 
-from naoteleop import nao, reach
+from naoteleop import kinematics, nao, reach
 from naoteleop.controller.config import ARM_CHAINS, ControllerConfig
 from naoteleop.nao import FloatArray
 from naoteleop.skeleton import Motion
@@ -84,6 +85,15 @@ PLAN_SPEED_WEIGHT = 1e-4
 hand error [m^2]): among equally close motions, the one with the least joint travel."""
 PLAN_ACCEL_WEIGHT = 1e-3
 """Weight [m^2/rad^2] of each tick's squared change of joint step: a smooth motion."""
+PLAN_TORQUE_FRACTION = 1.0
+"""Each planned joint accelerates at most this fraction of its torque limit (the URDF's effort)
+over its inertia at the tick's posture (:func:`naoteleop.kinematics.joint_inertia`), gravity
+and the other joints aside. The MuJoCo NAO's servos saturate at that torque: a plan that asked
+more (only the speed limits bound) left the arm behind its command (lr_punches' first punch:
+133 mm measured against 43 at the command). Diagnostic runs, MuJoCo, dq, with the balance's arm
+momentum compensation and without the tilt safety's slowing, arm max [mm] on
+mixamo_arm_swings: none 75, 1.0 60, 0.7 54, 0.5 130 (a worse local minimum: 109 in the
+kinematic run too)."""
 
 
 def follow(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatArray) -> FloatArray:
@@ -122,20 +132,30 @@ def _window(
     guess: FloatArray,
     goals: FloatArray,
     max_step: FloatArray,
+    dt: float,
+    torque_limited: bool,
 ) -> FloatArray:
     """(K, n) postures [rad] of the ticks of ``goals`` (K, 3) [m, torso frame] after
     ``q_before`` (n,) [rad], reached by the step ``step_before`` (n,) [rad]: from ``guess``
     (K, n), :data:`PLAN_ITERATIONS` Gauss-Newton steps of the cost of :func:`optimise`, each a
-    QP (DAQP) within the joint limits, within ``max_step`` (n,) [rad] a tick, and within
-    :data:`PLAN_TRUST_RAD` of the last iterate. An iteration whose QP fails keeps the last."""
+    QP (DAQP) within the joint limits, within ``max_step`` (n,) [rad] a tick, with
+    ``torque_limited`` each step's change within :data:`PLAN_TORQUE_FRACTION` of the torque limit
+    over the inertia (ticks of ``dt`` [s]), and within :data:`PLAN_TRUST_RAD` of the last
+    iterate. An iteration whose QP fails keeps the last."""
     import daqp
 
     lower, upper = nao.limits(chain)
     K, n = guess.shape
     m = K * n
     D, A2, H_motion = _window_matrices(K, n)
-    sense = np.zeros(2 * m, dtype=np.int32)
+    # the rows: the steps (speed limits) and, with torque limits, their changes
+    A = np.vstack([D, A2]) if torque_limited else D
+    sense = np.zeros(m + len(A), dtype=np.int32)
     Q = np.clip(np.asarray(guess, dtype=float), lower, upper)
+    max_change = np.zeros(0)
+    if torque_limited:  # [rad] per tick and joint, at the first guess's postures (inertias change slowly)
+        torque = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
+        max_change = np.concatenate([torque / kinematics.joint_inertia(chain, q) * dt * dt for q in Q])
     for _ in range(PLAN_ITERATIONS):
         H = H_motion.copy()
         steps = np.diff(np.vstack([q_before, Q]), axis=0).reshape(-1)  # (m,)
@@ -151,7 +171,10 @@ def _window(
         lower_all = np.r_[
             np.maximum(np.tile(lower, K) - flat, -PLAN_TRUST_RAD), -np.tile(max_step, K) - steps
         ]
-        x, _, status, _ = daqp.solve(H, f, D.copy(), upper_all, lower_all, sense)  # DAQP wants writable
+        if torque_limited:
+            upper_all = np.r_[upper_all, max_change - changes]
+            lower_all = np.r_[lower_all, -max_change - changes]
+        x, _, status, _ = daqp.solve(H, f, A.copy(), upper_all, lower_all, sense)  # DAQP wants writable
         if status < 1 or not np.all(np.isfinite(x)):
             break
         Q = Q + np.asarray(x).reshape(K, n)
@@ -171,16 +194,25 @@ def _feasible(
     return out
 
 
-def optimise(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatArray) -> FloatArray:
+def optimise(
+    chain: str,
+    goals: FloatArray,
+    q_start: FloatArray,
+    max_step: FloatArray,
+    dt: float,
+    *,
+    torque_limited: bool = True,
+) -> FloatArray:
     """(K, n) the planned postures [rad] of one arm for its reachable targets of the ticks
     ``goals`` (K, 3) [m, torso frame], from ``q_start`` (n,) [rad] (the posture before the
-    first tick), each tick within ``max_step`` (n,) [rad] of the last and within the joint
-    limits: the motion minimising, over every tick, the squared distance of the hand from the
-    tick's target plus :data:`PLAN_SPEED_WEIGHT` times the squared joint step and
-    :data:`PLAN_ACCEL_WEIGHT` times the squared change of the step. Solved in windows of
-    :data:`PLAN_WINDOW` ticks that overlap (receding horizon: each keeps its first
-    :data:`PLAN_COMMIT` ticks; the next starts from the last of them, from its rest and the
-    greedy follower's continuation, :func:`follow`)."""
+    first tick), each tick (of ``dt`` [s]) within ``max_step`` (n,) [rad] of the last and within
+    the joint limits, and with ``torque_limited`` each joint's acceleration within its torque
+    limit over its inertia (:data:`PLAN_TORQUE_FRACTION`): the motion minimising, over every
+    tick, the squared distance of the hand from the tick's target plus
+    :data:`PLAN_SPEED_WEIGHT` times the squared joint step and :data:`PLAN_ACCEL_WEIGHT` times
+    the squared change of the step. Solved in windows of :data:`PLAN_WINDOW` ticks that overlap
+    (receding horizon: each keeps its first :data:`PLAN_COMMIT` ticks; the next starts from the
+    last of them, from its rest and the greedy follower's continuation, :func:`follow`)."""
     goals = np.asarray(goals, dtype=float).copy()
     for k in range(len(goals)):  # a tick without a target holds the last one
         if not np.all(np.isfinite(goals[k])):
@@ -196,7 +228,9 @@ def optimise(chain: str, goals: FloatArray, q_start: FloatArray, max_step: Float
     s = 0
     while s < T:
         K = min(PLAN_WINDOW, T - s)
-        solved = _window(chain, q_before, step_before, guess[:K], goals[s : s + K], max_step)
+        solved = _window(
+            chain, q_before, step_before, guess[:K], goals[s : s + K], max_step, dt, torque_limited
+        )
         c = min(PLAN_COMMIT, K)
         out[s : s + c] = solved[:c]
         step_before = solved[c - 1] - (solved[c - 2] if c > 1 else q_before)
@@ -283,14 +317,27 @@ def tick_goals(
 
 
 def plan_arms(
-    motion: Motion, config: ControllerConfig, initial_angles: Mapping[str, float], n_ticks: int
+    motion: Motion,
+    config: ControllerConfig,
+    initial_angles: Mapping[str, float],
+    n_ticks: int,
+    *,
+    torque_limited: bool = True,
 ) -> ArmPlan | None:
     """The :class:`ArmPlan` of a run of ``motion`` with ``config`` from ``initial_angles``
     {joint: rad}, tick ``k`` at ``k * config.dt`` from the first frame (:func:`optimise` on
-    :func:`tick_goals`, each joint moving at most the controller's speed limit a tick), or None
-    when no frame tracks both arms."""
+    :func:`tick_goals`, each joint moving at most the controller's speed limit a tick and, with
+    ``torque_limited`` (a robot with a body: :attr:`Robot.can_fall`), accelerating at most as
+    its torque limit allows), or None when no frame tracks both arms. The kinematic NAO's joints
+    follow any command: planned with torque limits, its arm max on lr_punches rose from 41 to
+    61 mm, on mixamo_arm_swings from 36 to 64 (diagnostic runs)."""
     found = tick_goals(motion, config, initial_angles, n_ticks)
     if found is None:
         return None
     goals, first, max_step = found
-    return ArmPlan({c: optimise(c, goals[c], first[c], max_step[c]) for c in ARM_CHAINS})
+    return ArmPlan(
+        {
+            c: optimise(c, goals[c], first[c], max_step[c], config.dt, torque_limited=torque_limited)
+            for c in ARM_CHAINS
+        }
+    )

@@ -202,7 +202,9 @@ def _run(
     try:
         if motion is not None and plans_arms(motion, config):  # a failure: the finally closes
             started = time.perf_counter()
-            arm_plan = lookahead.plan_arms(motion, config, SAFE_POSTURE, n_ticks)
+            arm_plan = lookahead.plan_arms(
+                motion, config, SAFE_POSTURE, n_ticks, torque_limited=robot.can_fall
+            )
             plan_s = time.perf_counter() - started
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()

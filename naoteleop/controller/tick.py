@@ -109,6 +109,7 @@ class Controller:
         leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
         self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
         self._arm_joints = np.concatenate([self.slices[c] for c in ARM_CHAINS])
+        self._arm_joint_names = [n for c in ARM_CHAINS for n in nao.joint_names(c)]
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {
             chain: kinematics.fk_matrix(chain, self.q[self.slices[chain]])[:3, 3] for chain in LEG_CHAINS
@@ -407,9 +408,11 @@ class Controller:
             return
         tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
         tilt_x, tilt_y = tilt or (None, None)
+        arm_angles = {name: float(desired[self.index[name]]) for name in self._arm_joint_names}
         out = self.balancer.update(
-            measured, requested, swing_offset, tilt_x, tilt_y, anticipate=self._anticipated(info)
-        )
+            measured, requested, swing_offset, tilt_x, tilt_y,
+            anticipate=self._anticipated(info), arm_angles=arm_angles,
+        )  # fmt: skip
         for name, value in out.leg_angles.items():
             desired[self.index[name]] = value
         info.support, info.com_xy, info.polygon = out.support, out.com_xy, out.polygon
@@ -585,7 +588,8 @@ class Controller:
         safety slows the arms (:func:`arm_speed_scale`). A clip's plan is then left for the
         solver's law toward the tick's target, slowed: the plan's posture, slowed, measured worse
         (MuJoCo, dq, arm max vs the reference: lr_punches 253 mm against 207, cmu_131_03 216
-        against 180), and followed unslowed the MuJoCo NAO fell (mixamo_01_01_fast)."""
+        against 180), and followed unslowed the MuJoCo NAO fell (mixamo_01_01_fast); both measured
+        before the balance compensated the arms' fast motion and this safety became a backstop."""
         return arm_speed_scale(math.nan, self.tilt_deviation_rad()) < 1.0
 
     def tilt_deviation_rad(self) -> float:
@@ -694,17 +698,21 @@ positive). Only the part of the arms' step that moves the CoM toward the nearest
 reference in CMU 131_03's hop (kinematic, dq), against 66 mm."""
 
 
-ARM_SLOW_TILT_RAD = (0.02, 0.05)
+ARM_SLOW_TILT_RAD = (0.085, 0.14)
 
 
-"""... and full speed while the torso's tilt is within 1.1 degrees of the balance's reset one,
-linearly slower to 20 % at 2.9 degrees (the robot rocking over its toes or heels: CMU 01_01's
-jumps at 2x speed rocked the MuJoCo NAO over with the arms at full speed; slowing from 2 to 8
-degrees it still fell, 2 s later; from 0.6 degrees the demo's slow arm raise missed its 1 cm).
-While the torso rocks, the arms' whole step is slowed, by the smaller of the two factors:
-slowing only its CoM motion along the lean, as for the capture point, let the MuJoCo NAO fall on
-4 of 16 corpus clips (dq), and the capture point's partial slowing followed by this factor let it
-fall on mixamo_01_01_fast (matrix); what rocks it is the arms' reaction, not only their CoM."""
+"""... and full speed while the torso's tilt is within 4.9 degrees of the balance's reset one,
+linearly slower to 20 % at 8 degrees: a backstop for the robot rocking over its toes or heels.
+What rocked the MuJoCo NAO was the arms' reaction (CMU 01_01's jumps at 2x speed, punches): the
+balance now moves the torso against the arms' fast motion (``Balancer(momentum_gain)``), and the
+torso's tilt stays within 4.7 degrees on the tuning clips with the arms at full speed (diagnostic
+runs, dq; most of it the leg servos' give on one foot). This slowing was tuned before that
+compensation existed (1.1 to 2.9 degrees; from 0.6 degrees the demo's slow arm raise missed its
+1 cm): slowing there, the arms then lagged up to 200 mm behind the reference on the clips the
+compensation keeps standing (cmu_131_03 214 mm, 31 without the slowing). While the torso rocks,
+the arms' whole step is slowed, by the smaller of the two factors: slowing only its CoM motion
+along the lean, as for the capture point, let the MuJoCo NAO fall on 4 of 16 corpus clips (dq,
+before the compensation)."""
 
 
 def arm_speed_scale(capture_margin_m: float, tilt_deviation_rad: float = 0.0) -> float:

@@ -57,8 +57,8 @@ LEG_KP = 150.0  # [N m/rad]
 ARM_KP = 15.0
 LEG_KV = 3.0  # [N m s/rad]
 ARM_KV = 0.3
-LEG_ARMATURE = 0.003  # [kg m^2] reflected rotor inertia (gearbox), an estimate
-ARM_ARMATURE = 0.001
+LEG_ARMATURE = nao.LEG_ROTOR_INERTIA  # [kg m^2] reflected rotor inertia (gearbox), an estimate
+ARM_ARMATURE = nao.ARM_ROTOR_INERTIA
 JOINT_DAMPING = 0.05  # [N m s/rad]
 FRICTION = (1.0, 0.005, 0.0001)
 
