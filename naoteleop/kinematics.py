@@ -542,6 +542,16 @@ def _link_inertias() -> dict[str, tuple[FloatArray, FloatArray, float]]:
     return out
 
 
+def chain_com_share(chain_name: str, q: ArrayLike) -> FloatArray:
+    """(3,) the links of ``chain_name`` at ``q`` (n,) [rad]: their share of the whole-body CoM in
+    the torso frame [m] (:func:`chain_com` without its Jacobian)."""
+    q = check_q(chain_name, q)
+    index, masses, coms = _link_tables()[chain_name]
+    link_frames = joint_frames(chain_name, q)[index]
+    positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
+    return np.asarray(masses @ positions / nao.TOTAL_MASS)
+
+
 def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """The links of ``chain_name`` at its joint angles ``q`` (n,) [rad]: ((3,) their share of the
     whole-body CoM in the torso frame, their mass-weighted CoM over the robot's whole mass [m];
@@ -551,9 +561,9 @@ def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     frames = joint_frames(chain_name, q)
     link_frames = frames[index]
     positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
-    J = np.zeros((3, len(q)))
-    for j in range(len(q)):
-        moved = index >= j
-        axis, origin = frames[j, :3, 2], frames[j, :3, 3]
-        J[:, j] = masses[moved] @ np.cross(axis, positions[moved] - origin)
+    n = len(q)
+    axes, origins = frames[:n, :3, 2], frames[:n, :3, 3]  # (n, 3)
+    levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])  # (n, k, 3)
+    weights = masses * (index[None, :] >= np.arange(n)[:, None])  # (n, k): the links joint j moves
+    J = np.einsum("nk,nki->in", weights, levers)
     return masses @ positions / nao.TOTAL_MASS, J / nao.TOTAL_MASS

@@ -203,7 +203,7 @@ class Balancer:
             [1].
         momentum_gain: ``"capture"``: the feet move (relative to the torso, ground axes) by
             this times the arms' CoM share (their mass-weighted CoM over the robot's mass,
-            :func:`naoteleop.kinematics.chain_com`) less its low-pass (``momentum_filter_s``):
+            :func:`naoteleop.kinematics.chain_com_share`) less its low-pass (``momentum_filter_s``):
             the torso moves against the arms' fast motion. Keeping the horizontal moment of the
             accelerated masses about the soles at zero gives about 1.8 (the arms' CoM about
             0.40 m above the soles, the mass the legs move, 85 % of the robot's, about 0.26 m).
@@ -578,7 +578,7 @@ class Balancer:
         share = np.zeros(3)
         for chain in ("LArm", "RArm"):
             q = [float(angles.get(name, 0.0)) for name in nao.joint_names(chain)]
-            share += kinematics.chain_com(chain, q)[0]
+            share += kinematics.chain_com_share(chain, q)
         slow = self._arms_com_slow
         alpha = self.dt / (self.dt + self.momentum_filter_s)
         slow = share.copy() if slow is None else slow + alpha * (share - slow)
