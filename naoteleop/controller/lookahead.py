@@ -45,7 +45,13 @@ Tried and dropped:
 * a fourth-power term beside the squares (``|e|^4 / (20 mm)^2``, Gauss-Newton on ``e |e|``):
   the corpus' kinematic maxima fell (``bench/real_motion.py``: lr_punches 35 mm, the held-out
   clips 42 and 53), but mixamo_arm_swings rose from 36 to 109 mm: without a test that a step
-  lowers the cost, an iteration went to a worse minimum.
+  lowers the cost, an iteration went to a worse minimum;
+* (diagnostic runs, MuJoCo, dq) a soft bound in the QP on each arm's shift of the ZMP by its
+  acceleration: 5 to 30 mm cut the rocking but cost tracking (kinematic mixamo_01_01_fast 82 mm
+  at 5 mm), and whether the robot fell was not monotonic in the bound; the balance now moves the
+  torso against the arms instead (``Balancer(momentum_gain)``);
+* windows of 40 ticks: closer plans (mixamo_arm_swings 64 -> 33 mm of the plan's own error with
+  torque limits), but MuJoCo lr_punches 85 -> 90 mm, for 1.5 times the planning time.
 
 Only a clip can be planned (a live source has no future); :func:`naoteleop.controller.run` plans
 a :class:`~naoteleop.skeleton.Motion` when ``ControllerConfig.look_ahead`` is on and the solver is
