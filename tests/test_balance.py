@@ -327,3 +327,8 @@ def test_the_feet_follow_the_arms_fast_com_motion_and_let_the_slow_part_go() -> 
         for _ in range(200):
             b.update(start, "double", arm_angles=arms)
         assert np.linalg.norm(b.momentum_shift) < 0.02 * np.linalg.norm(want)
+        # a NaN command (the safety layer holds it) counts as the measured angle: no error, no NaN
+        out = b.update(start, "double", arm_angles={**arms, "LShoulderPitch": float("nan")})
+        assert np.all(np.isfinite(b.momentum_shift))
+        assert all(np.isfinite(v) for v in out.leg_angles.values())
+        assert np.linalg.norm(b.momentum_shift) > 0.5 * np.linalg.norm(want)  # the arm back down

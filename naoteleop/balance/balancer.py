@@ -431,8 +431,8 @@ class Balancer:
         ``requested_support="double"``, a support the person is about to take (the support
         detector's unconfirmed switch): the CoM starts shifting toward it, no foot lifts.
         ``arm_angles``: ``"capture"`` only: the arms' joints as commanded this tick
-        {name: rad} (their fast motion is compensated, ``momentum_gain``); None: the measured
-        ones in ``angles``."""
+        {name: rad} (their fast motion is compensated, ``momentum_gain``); None, or a value that
+        is not finite: the measured ones in ``angles``."""
         if not self._reset_done:
             self.reset(angles)
         request = check_support(requested_support)
@@ -456,7 +456,8 @@ class Balancer:
         geo = FootGeometry(R, soles, com_t.tolist(), self._sole_local_xy)
         self.time += self.dt
         if self.momentum_gain:
-            self._compensate_arms(angles if arm_angles is None else {**angles, **arm_angles}, R)
+            commanded = {n: v for n, v in (arm_angles or {}).items() if math.isfinite(v)}  # NaN: measured
+            self._compensate_arms({**angles, **commanded}, R)
         capture = self.method == "capture"
         capture_margin = None
         lift_margin = self.min_capture_margin_m
@@ -574,7 +575,7 @@ class Balancer:
     def _compensate_arms(self, angles: Mapping[str, float], R_rows: Sequence[Sequence[float]]) -> None:
         """Set :attr:`momentum_shift` from the arms' CoM share at ``angles`` {joint: rad} (the
         rows ``R_rows`` of the ground-from-torso rotation): ``momentum_gain`` times its change
-        faster than ``momentum_filter_s``."""
+        faster than ``momentum_filter_s``, within ``max_shift_m`` per axis."""
         share = np.zeros(3)
         for chain in ("LArm", "RArm"):
             q = [float(angles.get(name, 0.0)) for name in nao.joint_names(chain)]
@@ -584,7 +585,8 @@ class Balancer:
         slow = share.copy() if slow is None else slow + alpha * (share - slow)
         self._arms_com_slow = slow
         fast = np.asarray(R_rows, dtype=float) @ (share - slow)
-        self.momentum_shift = self.momentum_gain * fast[:2]
+        bound = self.max_shift_m
+        self.momentum_shift = np.clip(self.momentum_gain * fast[:2], -bound, bound)
 
     def _filtered_tilt(self, torso_angle_x: float | None, torso_angle_y: float | None) -> Point | None:
         """The low-pass filtered torso inclination (x, y) [rad], or None where it is not measured."""
