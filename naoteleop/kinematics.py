@@ -505,21 +505,37 @@ def joint_inertia(chain_name: str, q: ArrayLike) -> FloatArray:
     still [kg m^2]: per joint, the inertia about its axis of the links it moves (URDF masses and
     inertias), plus its rotor's (:data:`naoteleop.nao.ARM_ROTOR_INERTIA`, ``LEG_ROTOR_INERTIA``)."""
     q = check_q(chain_name, q)
-    index, masses, coms = _link_tables()[chain_name]
+    index, masses, _ = _link_tables()[chain_name]
     inertias, R_zero_links, rotor = _link_inertias()[chain_name]
-    frames = joint_frames(chain_name, q)
-    link_frames = frames[index]
-    positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
+    frames, positions = _link_positions(chain_name, q)
     # a link frame is torso-aligned at q = 0 and turns with its MDH frame
-    R_links = link_frames[:, :3, :3] @ R_zero_links  # (k, 3, 3)
-    axes, origins = frames[: len(q), :3, 2], frames[: len(q), :3, 3]  # (n, 3)
-    levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])  # (n, k, 3)
-    local = np.einsum("kji,nj->nki", R_links, axes)  # each axis in each link's axes, (n, k, 3)
+    R_links = frames[index][:, :3, :3] @ R_zero_links  # (k, 3, 3)
+    levers, moved = _levers(frames, positions, index, len(q))
+    local = np.einsum("kji,nj->nki", R_links, frames[: len(q), :3, 2])  # each axis in each link's axes
     about = masses * np.einsum("nki,nki->nk", levers, levers) + np.einsum(
         "nki,kij,nkj->nk", local, inertias, local
     )
-    moved = index[None, :] >= np.arange(len(q))[:, None]  # (n, k)
     return np.asarray(rotor + np.sum(about * moved, axis=1))
+
+
+def _link_positions(chain_name: str, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The chain's joint frames at the checked ``q`` (:func:`joint_frames`) and (k, 3) its links'
+    CoMs in the torso frame [m], in the order of :func:`_link_tables`."""
+    index, _, coms = _link_tables()[chain_name]
+    frames = joint_frames(chain_name, q)
+    link_frames = frames[index]
+    return frames, np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
+
+
+def _levers(
+    frames: FloatArray, positions: FloatArray, index: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """((n, k, 3) each joint's axis crossed with each link CoM's offset from the joint's origin;
+    (n, k) 1 where joint j moves link i, else 0), from the joint ``frames`` and link ``positions`` (k, 3)
+    [m] of :func:`_link_positions`."""
+    axes, origins = frames[:n, :3, 2], frames[:n, :3, 3]  # (n, 3)
+    levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])
+    return levers, (index[None, :] >= np.arange(n)[:, None]).astype(float)
 
 
 @cache
@@ -546,10 +562,7 @@ def chain_com_share(chain_name: str, q: ArrayLike) -> FloatArray:
     """(3,) the links of ``chain_name`` at ``q`` (n,) [rad]: their share of the whole-body CoM in
     the torso frame [m] (:func:`chain_com` without its Jacobian)."""
     q = check_q(chain_name, q)
-    index, masses, coms = _link_tables()[chain_name]
-    link_frames = joint_frames(chain_name, q)[index]
-    positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
-    return np.asarray(masses @ positions / nao.TOTAL_MASS)
+    return np.asarray(_link_tables()[chain_name][1] @ _link_positions(chain_name, q)[1] / nao.TOTAL_MASS)
 
 
 def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -557,13 +570,8 @@ def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     whole-body CoM in the torso frame, their mass-weighted CoM over the robot's whole mass [m];
     (3, n) its Jacobian [m/rad], equal to d(whole-body CoM) / dq)."""
     q = check_q(chain_name, q)
-    index, masses, coms = _link_tables()[chain_name]
-    frames = joint_frames(chain_name, q)
-    link_frames = frames[index]
-    positions = np.einsum("kij,kj->ki", link_frames[:, :3, :3], coms) + link_frames[:, :3, 3]
-    n = len(q)
-    axes, origins = frames[:n, :3, 2], frames[:n, :3, 3]  # (n, 3)
-    levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])  # (n, k, 3)
-    weights = masses * (index[None, :] >= np.arange(n)[:, None])  # (n, k): the links joint j moves
-    J = np.einsum("nk,nki->in", weights, levers)
+    index, masses, _ = _link_tables()[chain_name]
+    frames, positions = _link_positions(chain_name, q)
+    levers, moved = _levers(frames, positions, index, len(q))
+    J = np.einsum("nk,nki->in", masses * moved, levers)
     return masses @ positions / nao.TOTAL_MASS, J / nao.TOTAL_MASS

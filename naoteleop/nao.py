@@ -390,9 +390,9 @@ LINKS: tuple[Link, ...] = (
 )  # fmt: skip
 
 TOTAL_MASS = float(sum(link.mass for link in LINKS))
+"""[kg] 5.305 (the URDF's 5.3054 less the finger and sensor frames' 2 mg placeholders)."""
 ARM_ROTOR_INERTIA = 0.001  # [kg m^2] an arm joint's reflected rotor inertia (gearbox), an estimate
 LEG_ROTOR_INERTIA = 0.003  # [kg m^2] a leg joint's, an estimate (neither is published)
-"""[kg] 5.305 (the URDF's 5.3054 less the finger and sensor frames' 2 mg placeholders)."""
 
 # --- Feet --------------------------------------------------------------------------------------
 

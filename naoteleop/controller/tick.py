@@ -408,7 +408,7 @@ class Controller:
             return
         tilt = state.tilt if self.has_imu else None  # a NaN reading: none this tick
         tilt_x, tilt_y = tilt or (None, None)
-        arm_angles = {name: float(desired[self.index[name]]) for name in self._arm_joint_names}
+        arm_angles = dict(zip(self._arm_joint_names, desired[self._arm_joints].tolist(), strict=True))
         out = self.balancer.update(
             measured, requested, swing_offset, tilt_x, tilt_y,
             anticipate=self._anticipated(info), arm_angles=arm_angles,
