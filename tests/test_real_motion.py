@@ -270,7 +270,8 @@ def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
 def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_limits() -> None:
     """:func:`lookahead.optimise` on a step of the right hand's target between two postures'
     hands (URDF kinematics) too far apart for one tick. Every planned step is within the
-    speed limit and every posture within the joint limits; far from the step the planned hand
+    speed limit, every change of step within the joint's torque limit over its inertia, and every
+    posture within the joint limits; far from the step the planned hand
     is on the target; before the step it has already left the first point (it starts early);
     its largest error is at most 0.7 of an on-line follower's (each tick the posture within the
     speed limits closest to the target: scipy's least squares on the URDF's kinematics, the
