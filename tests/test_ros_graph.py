@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rosgraph import RosGraph, read_records, wait_until
+from rosgraph import ROS_PYTHON, RosGraph, read_records, wait_until
 
 from naoteleop import cli, nao, retarget
 from naoteleop.ros.tools import load_with_lead_in
@@ -216,3 +216,26 @@ def test_controller_node_serves_the_live_view_of_what_it_drives(graph: RosGraph,
     assert moved > 100, moved  # the arm the graph raised moved in the picture
     graph.procs["nao_controller"].send_signal(signal.SIGINT)
     assert graph.procs["nao_controller"].wait(timeout=60) == 0, graph.log("nao_controller")
+
+
+@pytest.mark.parametrize("handler", ["naoteleop", "rospy"])
+def test_ctrl_c_inside_a_publish_shuts_the_node_down(graph: RosGraph, handler: str) -> None:
+    """SIGINT while the main thread holds a publisher connection's lock (inside a ``publish``):
+    the nodes' handler (:func:`naoteleop.ros.nodes._init_node`) shuts the node down once the lock
+    is free; rospy's own handler, which runs the shutdown inside the signal handler, deadlocks
+    there (the probe shows the hang it guards against is real)."""
+    # in a folder of its own: beside tests/rosgraph.py, that file would shadow ROS's rosgraph
+    probe = Path(__file__).parent / "ros_scripts" / "signal_probe.py"
+    name = f"probe-{handler}"
+    proc = graph.start(name, [str(ROS_PYTHON), str(probe), handler])
+    if handler == "naoteleop":
+        assert proc.wait(timeout=60) == 0, graph.log(name)
+        assert graph.log(name).splitlines()[-2:] == ["released", "shut down"], graph.log(name)
+        return
+    try:
+        wait_until("the probe holding the lock", lambda: "holding" in graph.log(name), timeout_s=40)
+        time.sleep(8.0)  # far past the probe's 0.5 s with the lock held
+        assert proc.poll() is None and "released" not in graph.log(name), graph.log(name)
+    finally:
+        proc.kill()
+        proc.wait()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import threading
 import time
@@ -66,6 +67,34 @@ def _run_node(name: str, body: Callable[[], None]) -> int:
     return 0
 
 
+def _init_node(rospy: Any, name: str) -> None:
+    """``rospy.init_node(name)``, Ctrl-C and SIGTERM shutting the node down from a thread of its own.
+
+    rospy's own handler runs the whole shutdown (topics closed, connections dropped) inside the
+    signal handler, on the main thread, wherever that thread was: inside a ``publish``, holding
+    the connection's lock, the shutdown then waits for that same lock forever. Caught by
+    ``py-spy`` in a node that never exited after SIGINT (``test_controller_node_serves_the_live_
+    view_of_what_it_drives``, 1 run in 12): the main thread in ``QueuedConnection.write_data``,
+    in ``_ros_signal``, ``signal_shutdown``, waiting for the lock it held. Here the handler only
+    sets an event; a waiting thread calls ``rospy.signal_shutdown``, and so takes the locks as any
+    other thread would (``rosnode kill`` shuts down the same way, from rospy's XML-RPC thread)."""
+    rospy.init_node(name, disable_signals=True)
+    requested = threading.Event()
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:  # touches no lock the main thread may hold
+        received.append(signum)
+        requested.set()
+
+    def shut_down() -> None:
+        requested.wait()
+        rospy.signal_shutdown(f"signal-{received[0] if received else '?'}")
+
+    threading.Thread(target=shut_down, name=f"{name}-signal-shutdown", daemon=True).start()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+
 # --- kinect_to_nao_publisher ---------------------------------------------------------------------
 
 KINECT_DEFAULTS: dict[str, Any] = {
@@ -106,7 +135,7 @@ def _kinect(argv: Sequence[str] | None) -> None:
     from naoteleop.ros.live import OpenniRetargeting, StampedTargets, parse_openni_child
 
     TF_ERRORS = (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException)
-    rospy.init_node("kinect_to_nao_publisher")
+    _init_node(rospy, "kinect_to_nao_publisher")
     opts = _options(rospy, kinect_parser(), argv, KINECT_DEFAULTS)
     user = str(opts["user"])
     fixed = str(opts["fixed_frame"]).lstrip("/")
@@ -266,7 +295,7 @@ def _controller(argv: Sequence[str] | None) -> None:
     from naoteleop.kinematics import quaternion_from_matrix
     from naoteleop.ros.live import LiveDriver, TargetGrouper, TickClock, robot_frames, target_frame
 
-    rospy.init_node("nao_controller")
+    _init_node(rospy, "nao_controller")
     opts = _options(rospy, controller_parser(), argv, CONTROLLER_DEFAULTS)
     fraction = 0.9 if opts["backend"] != "naoqi" else min(0.9, float(opts["max_speed"]))
     config = ControllerConfig(
