@@ -504,18 +504,24 @@ def joint_inertia(chain_name: str, q: ArrayLike) -> FloatArray:
     """(n,) the diagonal of the chain's joint-space inertia at ``q`` (n,) [rad], the torso held
     still [kg m^2]: per joint, the inertia about its axis of the links it moves (URDF masses and
     inertias), plus its rotor's (:data:`naoteleop.nao.ARM_ROTOR_INERTIA`, ``LEG_ROTOR_INERTIA``)."""
+    return np.asarray(np.diag(joint_space_inertia(chain_name, q)).copy())
+
+
+def joint_space_inertia(chain_name: str, q: ArrayLike) -> FloatArray:
+    """(n, n) the chain's joint-space inertia matrix at ``q`` (n,) [rad], the torso held still
+    [kg m^2]: sum over its links of ``m Jv^T Jv + Jw^T I Jw`` (URDF masses and inertias, each
+    link's CoM and angular Jacobians), plus the rotors' inertia on the diagonal."""
     q = check_q(chain_name, q)
     index, masses, _ = _link_tables()[chain_name]
     inertias, R_zero_links, rotor = _link_inertias()[chain_name]
     frames, positions = _link_positions(chain_name, q)
-    # a link frame is torso-aligned at q = 0 and turns with its MDH frame
     R_links = frames[index][:, :3, :3] @ R_zero_links  # (k, 3, 3)
     levers, moved = _levers(frames, positions, index, len(q))
-    local = np.einsum("kji,nj->nki", R_links, frames[: len(q), :3, 2])  # each axis in each link's axes
-    about = masses * np.einsum("nki,nki->nk", levers, levers) + np.einsum(
-        "nki,kij,nkj->nk", local, inertias, local
-    )
-    return np.asarray(rotor + np.sum(about * moved, axis=1))
+    Jv = levers * moved[:, :, None]  # (n, k, 3): joint j's column of link i's CoM Jacobian
+    Jw = frames[: len(q), :3, 2][:, None, :] * moved[:, :, None]  # (n, k, 3) its angular one
+    I_torso = R_links @ inertias @ np.transpose(R_links, (0, 2, 1))  # (k, 3, 3)
+    M = np.einsum("k,nki,mki->nm", masses, Jv, Jv) + np.einsum("nki,kij,mkj->nm", Jw, I_torso, Jw)
+    return np.asarray(M + rotor * np.eye(len(q)))
 
 
 def _link_positions(chain_name: str, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -575,3 +581,76 @@ def chain_com(chain_name: str, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     levers, moved = _levers(frames, positions, index, len(q))
     J = np.einsum("nk,nki->in", masses * moved, levers)
     return masses @ positions / nao.TOTAL_MASS, J / nao.TOTAL_MASS
+
+
+GRAVITY_IN_TORSO = (0.0, 0.0, -9.81)  # [m/s^2] the torso upright
+"""Gravity in the torso frame of an upright torso, the default of :func:`chain_torques`."""
+
+
+def chain_torques(
+    chain_name: str, postures: ArrayLike, dt: float, gravity: ArrayLike = GRAVITY_IN_TORSO
+) -> FloatArray:
+    """(N - 2, n) the joint torques [N m] that move the chain through ``postures`` (N, n) [rad],
+    one every ``dt`` [s], the torso held still: at each interior posture, the torque about each
+    joint's axis of the wrenches its links need (mass times CoM acceleration against
+    ``gravity`` (3,) [m/s^2, torso frame], and each link's rate of angular momentum), plus the
+    rotor's inertia times the joint's acceleration (:data:`naoteleop.nao.ARM_ROTOR_INERTIA`,
+    ``LEG_ROTOR_INERTIA``). Velocities and accelerations are the postures' central differences,
+    so the torques are those of the sampled motion (second order in ``dt``). URDF masses and
+    inertias."""
+    series = np.asarray(postures, dtype=float)
+    if series.ndim != 2 or len(series) < 3:
+        raise InvalidInputError(f"chain_torques needs (N >= 3, n) postures, got shape {series.shape}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise InvalidInputError(f"chain_torques: dt must be a positive number of seconds, got {dt}")
+    g = np.asarray(gravity, dtype=float).reshape(3)
+    index, masses, _ = _link_tables()[chain_name]
+    inertias, R_zero_links, rotor = _link_inertias()[chain_name]
+    n = series.shape[1]
+    frames = np.empty((len(series), len(index), 4, 4))
+    joint_frames_k, positions = [], np.empty((len(series), len(index), 3))
+    for k, q in enumerate(series):
+        f, positions[k] = _link_positions(chain_name, check_q(chain_name, q))
+        joint_frames_k.append(f[:n])
+        frames[k] = f[index]
+    R_links = frames[:, :, :3, :3] @ R_zero_links  # (N, k, 3, 3) link axes -> torso
+    # angular velocity over each interval (torso frame): R(t + dt) = exp([w] dt) R(t)
+    turn = R_links[1:] @ np.swapaxes(R_links[:-1], -1, -2)
+    w_half = _rotation_vectors(turn) / dt
+    w = 0.5 * (w_half[1:] + w_half[:-1])  # (N - 2, k, 3)
+    alpha = (w_half[1:] - w_half[:-1]) / dt
+    acc = (positions[2:] - 2.0 * positions[1:-1] + positions[:-2]) / dt**2  # (N - 2, k, 3)
+    R = R_links[1:-1]
+    I_torso = R @ inertias @ np.swapaxes(R, -1, -2)  # (N - 2, k, 3, 3) about each CoM
+    Iw = np.einsum("tkij,tkj->tki", I_torso, w)
+    moment = np.einsum("tkij,tkj->tki", I_torso, alpha) + _cross(w, Iw)  # (N - 2, k, 3)
+    force = masses[None, :, None] * (acc - g)  # (N - 2, k, 3)
+    joints = np.asarray(joint_frames_k[1:-1])  # (N - 2, n, 4, 4)
+    axes, origins = joints[:, :, :3, 2], joints[:, :, :3, 3]  # (N - 2, n, 3)
+    arm = positions[1:-1][:, None, :, :] - origins[:, :, None, :]  # (N - 2, n, k, 3)
+    about = _cross(arm, force[:, None, :, :]) + moment[:, None, :, :]  # (N - 2, n, k, 3)
+    moved = (index[None, :] >= np.arange(n)[:, None]).astype(float)  # (n, k)
+    tau = np.einsum("tni,tnki,nk->tn", axes, about, moved)
+    qdd = (series[2:] - 2.0 * series[1:-1] + series[:-2]) / dt**2
+    return np.asarray(tau + rotor * qdd)
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(..., 3) cross products over the last axis of broadcastable arrays (``np.cross`` without
+    its axis handling, which cost most of a :func:`chain_torques` call)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _rotation_vectors(R: FloatArray) -> FloatArray:
+    """(..., 3) the rotation vectors (axis times angle [rad], angles below pi) of rotation
+    matrices ``R`` (..., 3, 3)."""
+    skew = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    cos = np.clip((np.einsum("...ii->...", R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    sin = np.sqrt(np.maximum(1.0 - cos * cos, 0.0))
+    ratio = np.where(sin > 1e-9, angle / np.where(sin > 1e-9, 2.0 * sin, 1.0), 0.5)  # -> 1/2 at 0
+    return np.asarray(skew * ratio[..., None])

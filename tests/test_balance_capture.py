@@ -152,9 +152,11 @@ def test_the_arms_momentum_compensation_keeps_fast_jumps_standing(monkeypatch: p
     """CMU 01_01 at twice its speed (mixamo_01_01_fast: jumps with both arms swinging) on the
     MuJoCo NAO as modelled, dq. With the balance's compensation of the arms' fast motion switched
     off (the feet no longer move with the arms' CoM share), the arms' reaction rocks the robot
-    over (at about 10 s on this machine; the tilt safety only slows the arms past 4.9 degrees);
-    with it, the run ends standing and both arms stay within 80 mm of their targets (MuJoCo's
-    measured joints, the run's own metrics)."""
+    (measured: 17 degrees of tilt; it fell at about 10 s before the arms' plan counted gravity,
+    the other joints' pull and friction in its torque limits), and the tilt safety, which slows
+    the arms past 4.9 degrees, leaves them far behind (191 mm); with it, the tilt stays under half
+    of that (3.4 degrees), the run ends standing and both arms stay within 80 mm of their targets
+    (MuJoCo's measured joints, the run's own metrics)."""
     from naoteleop.balance.balancer import Balancer
 
     motion = load(str(ROOT / "data" / "corpus" / "mixamo_01_01_fast.bvh"))
@@ -165,4 +167,7 @@ def test_the_arms_momentum_compensation_keeps_fast_jumps_standing(monkeypatch: p
     assert worst < 0.08, worst
     monkeypatch.setattr(Balancer, "_compensate_arms", lambda self, angles, rows: None)
     uncompensated, _, _ = _mujoco_run(motion, solver="dq")
-    assert uncompensated["fell"] is True
+    assert uncompensated["max_torso_tilt_deg"] > 2.0 * metrics["max_torso_tilt_deg"], (
+        uncompensated["max_torso_tilt_deg"], metrics["max_torso_tilt_deg"],
+    )  # fmt: skip
+    assert max(uncompensated["chains"][c]["max_error_m"] for c in ("LArm", "RArm")) > 0.08

@@ -71,9 +71,10 @@ def test_link_inertias_are_the_tables() -> None:
 
 
 def test_joint_inertia_is_the_diagonal_of_mujocos_mass_matrix() -> None:
-    """``kinematics.joint_inertia`` (the plan's torque limits divide by it) against MuJoCo's own
-    joint-space inertia (``mj_fullM``, its rotors' armature included) at random postures of every
-    chain, the base held: each diagonal entry of the chain's joints within 1e-9 kg m^2."""
+    """``kinematics.joint_inertia`` and ``joint_space_inertia`` (the plan's torque limits) against
+    MuJoCo's own joint-space inertia (``mj_fullM``, its rotors' armature included) at random
+    postures of every chain, the base held: the diagonal, and the chain's whole block, within
+    1e-9 kg m^2."""
     import mujoco
 
     from naoteleop import kinematics
@@ -94,6 +95,42 @@ def test_joint_inertia_is_the_diagonal_of_mujocos_mass_matrix() -> None:
             mujoco.mj_fullM(m, d, M)  # this MuJoCo: (model, data, destination)
             dofs = [m.jnt_dofadr[m.joint(name).id] for name in names]
             np.testing.assert_allclose(kinematics.joint_inertia(chain, q), M[dofs, dofs], atol=1e-9)
+            block = M[np.ix_(dofs, dofs)]
+            np.testing.assert_allclose(kinematics.joint_space_inertia(chain, q), block, atol=1e-9)
+
+
+def test_chain_torques_are_mujocos_inverse_dynamics() -> None:
+    """``kinematics.chain_torques`` (the arms' torque feed-forward) against MuJoCo's recursive
+    Newton-Euler (``mj_rne``: mass matrix times acceleration plus gravity and velocity terms, the
+    base held still) plus its rotors' armature, at random postures, speeds (up to 3 rad/s) and
+    accelerations (up to 40 rad/s^2) of every chain: within 1e-4 N m."""
+    import mujoco
+
+    from naoteleop import kinematics
+
+    m = build_model()
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(5)
+    h = 1e-3  # [s] the postures' spacing
+    for chain in nao.ALL_CHAINS:
+        names = nao.joint_names(chain)
+        lower, upper = nao.limits(chain)
+        dofs = [m.jnt_dofadr[m.joint(name).id] for name in names]
+        for _ in range(4):
+            q = rng.uniform(lower + 0.05, upper - 0.05)
+            v, a = rng.uniform(-3.0, 3.0, len(q)), rng.uniform(-40.0, 40.0, len(q))
+            d.qpos[:], d.qvel[:] = m.qpos0, 0.0
+            for name, value in zip(names, q, strict=True):
+                d.qpos[m.jnt_qposadr[m.joint(name).id]] = value
+            d.qvel[dofs] = v
+            mujoco.mj_forward(m, d)
+            d.qacc[:] = 0.0  # after mj_forward, which computes its own
+            d.qacc[dofs] = a
+            rne = np.zeros(m.nv)
+            mujoco.mj_rne(m, d, 1, rne)
+            expected = rne[dofs] + m.dof_armature[dofs] * a
+            postures = [q - v * h + a * h * h / 2, q, q + v * h + a * h * h / 2]
+            np.testing.assert_allclose(kinematics.chain_torques(chain, postures, h)[0], expected, atol=1e-4)
 
 
 def test_joint_limits_and_torque_limits() -> None:
@@ -243,3 +280,60 @@ def test_arms_led_by_the_servo_lag_follow_a_fast_motion_closer() -> None:
         errors[lead] = (float(np.sqrt(np.nanmean(e**2))), float(np.nanmax(e)))
     assert errors[True][0] < 0.7 * errors[False][0]
     assert errors[True][1] < 0.7 * errors[False][1]
+
+
+def _arm_servo_gaps(feed_forward: bool) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The left arm held stretched forward for 2 s, then swung (shoulder pitch and elbow yaw,
+    1.5 Hz) for 3 s, through ``Controller.sendable`` with the next posture known: (the joints'
+    largest gap [deg] between measured and commanded posture while held, then while swung; the
+    robot fell)."""
+    from naoteleop.controller import JOINT_NAMES, Controller, ControllerConfig
+
+    config = ControllerConfig(solver="dq")
+    robot = MujocoRobot()
+    robot.wake_up()
+    stiffness = robot.arm_servo_stiffness if feed_forward else 0.0
+    ctl = Controller(config, robot.read().angles, True, robot.arm_servo_lag_s, stiffness)
+    arm = [JOINT_NAMES.index(n) for n in nao.joint_names("LArm")]
+    base = ctl.q.copy()
+    base[arm] = [0.0, 0.3, -1.0, -0.3, 0.0]  # [rad] forward, nearly straight
+
+    def posture(k: int) -> np.ndarray:
+        q = base.copy()
+        if k > 200:
+            q[arm[0]] += 0.6 * np.sin(2 * np.pi * 1.5 * k * config.dt)
+            q[arm[2]] += 0.5 * np.sin(2 * np.pi * 1.5 * k * config.dt)
+        return q
+
+    gaps, sent = [], []
+    for k in range(500):
+        previous, ctl.q = ctl.q, ctl.safe_command(posture(k))
+        upcoming = {"LArm": ctl.q[arm] + posture(k + 1)[arm] - posture(k)[arm]}
+        command = ctl.sendable(previous, upcoming)
+        sent.append(command)
+        robot.command(dict(zip(JOINT_NAMES, command.tolist(), strict=True)))
+        robot.advance(config.dt)
+        measured = robot.read().angles
+        gaps.append([measured[JOINT_NAMES[i]] - ctl.q[i] for i in arm])
+    lower = np.array([nao.JOINTS[n].lower for n in JOINT_NAMES])
+    upper = np.array([nao.JOINTS[n].upper for n in JOINT_NAMES])
+    speed = np.array([nao.JOINTS[n].velocity for n in JOINT_NAMES])
+    commands = np.array(sent)
+    assert np.all((commands >= lower - 1e-9) & (commands <= upper + 1e-9))
+    assert np.all(np.abs(np.diff(commands, axis=0)) <= speed * config.dt + 1e-9)
+    gap = np.degrees(np.abs(np.array(gaps)))
+    return gap[150:200].max(axis=0), gap[300:].max(axis=0), robot.read().fell
+
+
+def test_arm_torque_feed_forward_holds_gravity_and_follows_a_swing_closer() -> None:
+    """With the servos' stiffness known (``arm_servo_stiffness``), the arm commands carry the
+    torque their motion needs over it (``kinematics.chain_torques``): a stretched arm no longer
+    sags (measured: shoulder pitch 1.9 -> 0.0 deg) and a 1.5 Hz swing trails its posture by
+    less (4.4 -> 1.4 deg); every command within the joint and speed limits."""
+    held_ff, swung_ff, fell_ff = _arm_servo_gaps(True)
+    held, swung, fell = _arm_servo_gaps(False)
+    assert not fell and not fell_ff
+    assert held[0] > 1.0, held  # gravity's sag without it
+    assert held_ff[0] < 0.1 * held[0], (held_ff, held)
+    assert swung_ff[0] < 0.5 * swung[0], (swung_ff, swung)
+    assert swung_ff.max() < swung.max(), (swung_ff, swung)

@@ -270,7 +270,8 @@ def test_look_ahead_starts_a_punch_too_fast_for_the_arm_early() -> None:
 def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_limits() -> None:
     """:func:`lookahead.optimise` on a step of the right hand's target between two postures'
     hands (URDF kinematics) too far apart for one tick. Every planned step is within the
-    speed limit, every change of step within the joint's torque limit over its inertia, and every
+    speed limit, every joint's torque (what the motion needs, ``kinematics.chain_torques``, which
+    matches MuJoCo's inverse dynamics, plus the joint friction's) within its limit, and every
     posture within the joint limits; far from the step the planned hand
     is on the target; before the step it has already left the first point (it starts early);
     its largest error is at most 0.7 of an on-line follower's (each tick the posture within the
@@ -287,18 +288,19 @@ def test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_li
     a, b = (ref.gripper_positions("RArm", q)[0] for q in (q_a, q_b))
     goals = np.vstack([np.tile(a, (100, 1)), np.tile(b, (100, 1))])
     max_step = np.full(5, 0.05)  # [rad] a tick
-    planned = lookahead.optimise("RArm", goals, q_a, max_step, 0.01)
+    friction = 0.05  # [N m s/rad]
+    planned = lookahead.optimise("RArm", goals, q_a, max_step, 0.01, joint_damping=friction)
     assert planned.shape == (200, 5)
     lower, upper = nao.limits("RArm")
     assert np.all((planned >= lower - 1e-12) & (planned <= upper + 1e-12))
     assert np.all(np.abs(np.diff(np.vstack([q_a, planned]), axis=0)) <= max_step + 1e-12)
-    # every joint's acceleration within its torque limit over its inertia (5 %: the QP's
-    # inertia taken at the first guess of its window)
-    changes = np.diff(np.vstack([q_a, q_a, planned]), n=2, axis=0)
+    # every joint's torque within its limit (5 %: the QP takes the inertias, gravity and the other
+    # joints' pull at the first guess of its window)
+    series = np.vstack([q_a, q_a, planned])
+    torque = kinematics.chain_torques("RArm", series, 0.01) + friction * np.diff(series, axis=0)[1:] / 0.01
     effort = np.array([nao.JOINTS[j].effort for j in nao.joint_names("RArm")])
-    for k, q in enumerate(planned):
-        allowed = lookahead.PLAN_TORQUE_FRACTION * effort / kinematics.joint_inertia("RArm", q) * 1e-4
-        assert np.all(np.abs(changes[k]) <= 1.05 * allowed + 1e-12), (k, changes[k], allowed)
+    worst = np.max(np.abs(torque) / effort, axis=0)
+    assert np.all(worst <= 1.05 * lookahead.PLAN_TORQUE_FRACTION), worst
     hands = ref.gripper_positions("RArm", planned)
     error = np.linalg.norm(hands - goals, axis=1)
     assert error[:40].max() < 1e-3 and error[150:].max() < 1e-3, (error[:40].max(), error[150:].max())

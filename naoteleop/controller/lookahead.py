@@ -15,9 +15,11 @@ over the ticks as the run holds them, :func:`tick_goals`), plus small costs on t
 and their changes, with every step within the joints' speed limits (the safety layer's, a tick)
 and every posture within the joint limits. It is solved in overlapping windows of 0.3 s
 (receding horizon), each by a few Gauss-Newton iterations whose QP (DAQP, the ``wb`` solver's)
-keeps the limits exactly. On a robot with a body, each joint's acceleration is limited too, by its
-torque limit over its inertia (:data:`PLAN_TORQUE_FRACTION`). Where the arm keeps up, the
-planned hand is on the target; before a move too fast for it, the arm starts early.
+keeps the limits exactly. On a robot with a body, each joint's torque is limited too: what the
+motion needs (the arm's inverse dynamics, :func:`naoteleop.kinematics.chain_torques`: gravity,
+the joint-space inertia times the accelerations, the velocity terms) plus the joint's friction,
+within its torque limit (:data:`PLAN_TORQUE_FRACTION`). Where the arm keeps up, the planned hand
+is on the target; before a move too fast for it, the arm starts early.
 
 The run's arms then follow the planned postures (:meth:`ArmPlan.command`; the safety layer, the
 capture-point slowing and the servo lead apply as to any command), except while the torso rocks
@@ -82,8 +84,11 @@ PLAN_WINDOW = 30
 """Ticks of each window of the plan's optimisation (:func:`optimise`): 0.3 s at 100 Hz."""
 PLAN_COMMIT = 10
 """Ticks of each window kept before the next window starts from the last of them."""
-PLAN_ITERATIONS = 3
-"""Gauss-Newton iterations (one QP each) per window."""
+PLAN_ITERATIONS = 6
+"""Gauss-Newton iterations (one QP each) per window. The torque limits are linear about each
+iterate; with 3 iterations a plan's torque still passed a limit by up to 23 % (the last step
+moved the motion away from where its rows were taken), with 6 by at most 2 %
+(``test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_limits``)."""
 PLAN_TRUST_RAD = 0.3
 """Largest change [rad] of any joint of any tick in one iteration (the linearisation's trust)."""
 PLAN_SPEED_WEIGHT = 1e-4
@@ -92,14 +97,14 @@ hand error [m^2]): among equally close motions, the one with the least joint tra
 PLAN_ACCEL_WEIGHT = 1e-3
 """Weight [m^2/rad^2] of each tick's squared change of joint step: a smooth motion."""
 PLAN_TORQUE_FRACTION = 1.0
-"""Each planned joint accelerates at most this fraction of its torque limit (the URDF's effort)
-over its inertia at the tick's posture (:func:`naoteleop.kinematics.joint_inertia`), gravity
-and the other joints aside. The MuJoCo NAO's servos saturate at that torque: a plan that asked
+"""Each planned joint's torque stays within this fraction of its torque limit (the URDF's
+effort): what the motion needs, gravity and the other joints' pull included, plus the joint's
+friction (:func:`_torque_rows`). The MuJoCo NAO's servos saturate at that torque: a plan that asked
 more (only the speed limits bound) left the arm behind its command (lr_punches' first punch:
 133 mm measured against 43 at the command). Diagnostic runs, MuJoCo, dq, with the balance's arm
 momentum compensation and without the tilt safety's slowing, arm max [mm] on
-mixamo_arm_swings: none 75, 1.0 60, 0.7 54, 0.5 130 (a worse local minimum: 109 in the
-kinematic run too)."""
+mixamo_arm_swings (when the limit was each joint's inertia times its acceleration only): none
+75, 1.0 60, 0.7 54, 0.5 130 (a worse local minimum: 109 in the kinematic run too)."""
 
 
 def follow(chain: str, goals: FloatArray, q_start: FloatArray, max_step: FloatArray) -> FloatArray:
@@ -140,28 +145,26 @@ def _window(
     max_step: FloatArray,
     dt: float,
     torque_limited: bool,
+    joint_damping: float = 0.0,
 ) -> FloatArray:
     """(K, n) postures [rad] of the ticks of ``goals`` (K, 3) [m, torso frame] after
     ``q_before`` (n,) [rad], reached by the step ``step_before`` (n,) [rad]: from ``guess``
     (K, n), :data:`PLAN_ITERATIONS` Gauss-Newton steps of the cost of :func:`optimise`, each a
     QP (DAQP) within the joint limits, within ``max_step`` (n,) [rad] a tick, with
-    ``torque_limited`` each step's change within :data:`PLAN_TORQUE_FRACTION` of the torque limit
-    over the inertia (ticks of ``dt`` [s]), and within :data:`PLAN_TRUST_RAD` of the last
-    iterate. An iteration whose QP fails keeps the last."""
+    ``torque_limited`` each joint's torque within :data:`PLAN_TORQUE_FRACTION` of its limit
+    (ticks of ``dt`` [s]: its inertia times its acceleration, plus ``joint_damping`` [N m s/rad]
+    times its speed (the joint's friction: a position servo's own damping is made up by the
+    command's lead, :meth:`Controller.sendable`), plus the rest of what the first guess's
+    motion needs, gravity and the other joints' pull, :func:`naoteleop.kinematics.chain_torques`),
+    and within :data:`PLAN_TRUST_RAD` of the last iterate. An iteration whose QP fails keeps the last."""
     import daqp
 
     lower, upper = nao.limits(chain)
     K, n = guess.shape
     m = K * n
     D, A2, H_motion = _window_matrices(K, n)
-    # the rows: the steps (speed limits) and, with torque limits, their changes
-    A = np.vstack([D, A2]) if torque_limited else D
-    sense = np.zeros(m + len(A), dtype=np.int32)
     Q = np.clip(np.asarray(guess, dtype=float), lower, upper)
-    max_change = np.zeros(0)
-    if torque_limited:  # [rad] per tick and joint, at the first guess's postures (inertias change slowly)
-        torque = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
-        max_change = np.concatenate([torque / kinematics.joint_inertia(chain, q) * dt * dt for q in Q])
+    sense = np.zeros(m + (2 * m if torque_limited else m), dtype=np.int32)
     for _ in range(PLAN_ITERATIONS):
         H = H_motion.copy()
         steps = np.diff(np.vstack([q_before, Q]), axis=0).reshape(-1)  # (m,)
@@ -177,14 +180,43 @@ def _window(
         lower_all = np.r_[
             np.maximum(np.tile(lower, K) - flat, -PLAN_TRUST_RAD), -np.tile(max_step, K) - steps
         ]
-        if torque_limited:
-            upper_all = np.r_[upper_all, max_change - changes]
-            lower_all = np.r_[lower_all, -max_change - changes]
+        A = D
+        if torque_limited:  # linear about this iterate's motion
+            rows, low, high = _torque_rows(chain, q_before, step_before, Q, dt, joint_damping)
+            A = np.vstack([D, rows])
+            upper_all = np.r_[upper_all, high]
+            lower_all = np.r_[lower_all, low]
         x, _, status, _ = daqp.solve(H, f, A.copy(), upper_all, lower_all, sense)  # DAQP wants writable
         if status < 1 or not np.all(np.isfinite(x)):
             break
         Q = Q + np.asarray(x).reshape(K, n)
     return _feasible(Q, q_before, max_step, lower, upper)
+
+
+def _torque_rows(
+    chain: str, q_before: FloatArray, step_before: FloatArray, Q: FloatArray, dt: float, joint_damping: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The torque limits of the ticks ``Q`` (K, n) [rad] after ``q_before`` (n,), reached by the
+    step ``step_before`` (n,) [rad], linear in a change ``x`` (K n,) [rad] of ``Q``: (rows (K n,
+    K n), low, high (K n,)) with ``low <= rows @ x <= high``. A joint's torque is what the motion
+    needs (:func:`kinematics.chain_torques`), plus ``joint_damping`` [N m s/rad] times its speed;
+    its change, the joint-space inertia (:func:`kinematics.joint_space_inertia`) times the
+    acceleration's plus the damping's; each within :data:`PLAN_TORQUE_FRACTION` of the URDF's
+    effort; each row over the joint's own inertia times ``dt`` [s] squared (in radians)."""
+    K, n = Q.shape
+    limit = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
+    effort = np.tile(limit, K)  # (K n,) [N m]
+    M = np.array([kinematics.joint_space_inertia(chain, q) for q in Q])  # (K, n, n) [kg m^2]
+    series = np.vstack([q_before - step_before, q_before, Q])
+    now = kinematics.chain_torques(chain, series, dt).reshape(-1)  # (K n,) [N m]
+    now = now + joint_damping * np.diff(series, axis=0)[1:].reshape(-1) / dt
+    D, A2, _ = _window_matrices(K, n)
+    blocks = np.zeros((K * n, K * n))
+    for k in range(K):
+        blocks[k * n : (k + 1) * n, k * n : (k + 1) * n] = M[k]
+    rows = blocks @ A2 / (dt * dt) + joint_damping / dt * D  # [N m per rad]
+    scale = dt * dt / np.einsum("kii->ki", M).reshape(-1)  # (K n,) [rad per N m]
+    return rows * scale[:, None], (-effort - now) * scale, (effort - now) * scale
 
 
 def _feasible(
@@ -208,12 +240,14 @@ def optimise(
     dt: float,
     *,
     torque_limited: bool = True,
+    joint_damping: float = 0.0,
 ) -> FloatArray:
     """(K, n) the planned postures [rad] of one arm for its reachable targets of the ticks
     ``goals`` (K, 3) [m, torso frame], from ``q_start`` (n,) [rad] (the posture before the
     first tick), each tick (of ``dt`` [s]) within ``max_step`` (n,) [rad] of the last and within
     the joint limits, and with ``torque_limited`` each joint's acceleration within its torque
-    limit over its inertia (:data:`PLAN_TORQUE_FRACTION`): the motion minimising, over every
+    limit (:data:`PLAN_TORQUE_FRACTION`; the joints' friction ``joint_damping`` [N m s/rad] and
+    gravity included, :func:`_window`): the motion minimising, over every
     tick, the squared distance of the hand from the tick's target plus
     :data:`PLAN_SPEED_WEIGHT` times the squared joint step and :data:`PLAN_ACCEL_WEIGHT` times
     the squared change of the step. Solved in windows of :data:`PLAN_WINDOW` ticks that overlap
@@ -225,6 +259,9 @@ def optimise(
             goals[k] = goals[k - 1] if k else np.nan
     lower, upper = nao.limits(chain)
     q_before = np.clip(np.asarray(q_start, dtype=float), lower, upper)
+    if torque_limited and joint_damping > 0.0:  # no faster than the friction leaves torque for
+        effort = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
+        max_step = np.minimum(max_step, effort / joint_damping * dt)
     if not np.all(np.isfinite(goals)):
         return np.tile(q_before, (len(goals), 1))
     T, n = len(goals), len(q_before)
@@ -235,8 +272,9 @@ def optimise(
     while s < T:
         K = min(PLAN_WINDOW, T - s)
         solved = _window(
-            chain, q_before, step_before, guess[:K], goals[s : s + K], max_step, dt, torque_limited
-        )
+            chain, q_before, step_before, guess[:K], goals[s : s + K], max_step, dt, torque_limited,
+            joint_damping,
+        )  # fmt: skip
         c = min(PLAN_COMMIT, K)
         out[s : s + c] = solved[:c]
         step_before = solved[c - 1] - (solved[c - 2] if c > 1 else q_before)
@@ -329,12 +367,14 @@ def plan_arms(
     n_ticks: int,
     *,
     torque_limited: bool = True,
+    joint_damping: float = 0.0,
 ) -> ArmPlan | None:
     """The :class:`ArmPlan` of a run of ``motion`` with ``config`` from ``initial_angles``
     {joint: rad}, tick ``k`` at ``k * config.dt`` from the first frame (:func:`optimise` on
     :func:`tick_goals`, each joint moving at most the controller's speed limit a tick and, with
-    ``torque_limited`` (a robot with a body: :attr:`Robot.can_fall`), accelerating at most as
-    its torque limit allows), or None when no frame tracks both arms. The kinematic NAO's joints
+    ``torque_limited`` (a robot with a body: :attr:`Robot.can_fall`), its torque within its
+    limit, the joints' friction ``joint_damping`` [N m s/rad] included,
+    :attr:`Robot.arm_joint_damping`), or None when no frame tracks both arms. The kinematic NAO's joints
     follow any command: planned with torque limits, its arm max on lr_punches rose from 41 to
     61 mm, on mixamo_arm_swings from 36 to 64 (diagnostic runs)."""
     found = tick_goals(motion, config, initial_angles, n_ticks)
@@ -343,7 +383,15 @@ def plan_arms(
     goals, first, max_step = found
     return ArmPlan(
         {
-            c: optimise(c, goals[c], first[c], max_step[c], config.dt, torque_limited=torque_limited)
+            c: optimise(
+                c,
+                goals[c],
+                first[c],
+                max_step[c],
+                config.dt,
+                torque_limited=torque_limited,
+                joint_damping=joint_damping,
+            )
             for c in ARM_CHAINS
         }
     )

@@ -203,14 +203,16 @@ def _run(
         if motion is not None and plans_arms(motion, config):  # a failure: the finally closes
             started = time.perf_counter()
             arm_plan = lookahead.plan_arms(
-                motion, config, SAFE_POSTURE, n_ticks, torque_limited=robot.can_fall
-            )
+                motion, config, SAFE_POSTURE, n_ticks, torque_limited=robot.can_fall,
+                joint_damping=robot.arm_joint_damping,
+            )  # fmt: skip
             plan_s = time.perf_counter() - started
         robot.wake_up()  # first: the controller starts from the woken posture, read after it
         state = robot.read()
         controller = Controller(
-            config, state.angles, has_imu=robot.has_imu, arm_servo_lag_s=robot.arm_servo_lag_s
-        )
+            config, state.angles, has_imu=robot.has_imu, arm_servo_lag_s=robot.arm_servo_lag_s,
+            arm_servo_stiffness=robot.arm_servo_stiffness,
+        )  # fmt: skip
         controller.arm_plan = arm_plan
         if arm_plan is not None:
             controller.plan_basins()

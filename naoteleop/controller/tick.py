@@ -43,6 +43,7 @@ class Controller:
         initial_angles: Mapping[str, float],
         has_imu: bool,
         arm_servo_lag_s: float = 0.0,
+        arm_servo_stiffness: float = 0.0,
     ) -> None:
         self.config = config
         self.has_imu = has_imu
@@ -50,6 +51,10 @@ class Controller:
         # arms' commands are sent that much ahead (:meth:`sendable`)
         lag = float(arm_servo_lag_s)
         self.arm_servo_lag_s = min(lag, MAX_SERVO_LEAD_S) if math.isfinite(lag) and lag > 0.0 else 0.0
+        # [N m/rad] the arm servos' stiffness (:attr:`Robot.arm_servo_stiffness`): the arms'
+        # commands carry the torque their motion needs over it (:meth:`sendable`); 0: they do not
+        kp = float(arm_servo_stiffness)
+        self.arm_servo_stiffness = kp if math.isfinite(kp) and kp > 0.0 else 0.0
         self.gain, self.damping = config.gains
         self.safety = safety.SafetyLayer(JOINT_NAMES, config.dt, config.velocity_fraction)
         self.lower, self.upper = self.safety.lower, self.safety.upper
@@ -109,6 +114,9 @@ class Controller:
         leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
         self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
         self._arm_joints = np.concatenate([self.slices[c] for c in ARM_CHAINS])
+        self._arm_effort = {  # [N m] each arm joint's torque limit (URDF)
+            c: np.array([nao.JOINTS[n].effort for n in nao.joint_names(c)]) for c in ARM_CHAINS
+        }
         self._arm_joint_names = [n for c in ARM_CHAINS for n in nao.joint_names(c)]
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {
@@ -217,6 +225,7 @@ class Controller:
         """The next command (J,) [rad] in :data:`JOINT_NAMES` order, and what was decided."""
         cfg = self.config
         lost_for = t - self.last_valid_t
+        plan_k: int | None = None  # the look-ahead plan's tick the arms follow, if they do
         # the balance feeds back the measured angles; wb plans on its own last command
         measured: Mapping[str, float] = self.measured_angles(state) if self.wholebody is None else {}
         desired = self.q.copy()
@@ -247,6 +256,7 @@ class Controller:
             hand_velocities = {}
             # a clip's look-ahead plan: the arms follow its postures, unless the torso rocks
             follow_plan = mode == "track" and self.arm_plan is not None and not self.rocking()
+            plan_k = round((t + lead) / cfg.dt) if follow_plan else None
             for chain in ARM_CHAINS:
                 idx = self.slices[chain]
                 v = self.frame_velocity[chain] if mode == "track" else np.zeros(3)
@@ -254,10 +264,9 @@ class Controller:
                 targets[chain] = goal  # the reachable target (the logs' and the errors')
                 goal = goal + v * lead
                 planned_q = None
-                if follow_plan and self.arm_plan is not None:
-                    k = round((t + lead) / cfg.dt)
+                if plan_k is not None and self.arm_plan is not None:
                     planned_q = self.arm_plan.command(
-                        chain, k, self.q[idx], cfg.dt, self.safety.max_step[idx]
+                        chain, plan_k, self.q[idx], cfg.dt, self.safety.max_step[idx]
                     )
                 hand_velocities[chain] = v
                 if cfg.solver == ROBOT_SOLVER:  # the robot's IK moves the arm: follow what it measures
@@ -291,7 +300,20 @@ class Controller:
         info = TickInfo(mode=mode, targets=targets, support="double")
         self._balance(desired, info, state, measured, requested, swing_offset)
         previous, self.q = self.q, self.safe_command(desired)
-        return self.sendable(previous), info
+        upcoming = self._plan_upcoming(plan_k) if plan_k is not None else None
+        return self.sendable(previous, upcoming), info
+
+    def _plan_upcoming(self, k: int) -> dict[str, FloatArray]:
+        """{arm chain: (n,) [rad]} the arms' next commands if they take the plan's step after tick
+        ``k`` from this tick's command (:attr:`q`); an arm without a finite plan there is left out."""
+        out: dict[str, FloatArray] = {}
+        if self.arm_plan is None:
+            return out
+        for chain in ARM_CHAINS:
+            now, after = self.arm_plan.posture(chain, k), self.arm_plan.posture(chain, k + 1)
+            if now is not None and after is not None:
+                out[chain] = self.q[self.slices[chain]] + (after - now)
+        return out
 
     def arm_step(self, chain: str, goal: FloatArray, velocity: FloatArray, ahead_s: float) -> FloatArray:
         """(n,) the arm's next joint angles [rad] toward ``goal`` (3,) [m, torso frame] moving at
@@ -480,12 +502,21 @@ class Controller:
         moved = frame.points[swing] - self.stance[swing]
         return np.asarray(moved - (frame.points[support] - self.stance[support]))
 
-    def sendable(self, previous: FloatArray) -> FloatArray:
+    def sendable(self, previous: FloatArray, upcoming: Mapping[str, FloatArray] | None = None) -> FloatArray:
         """(J,) the command to send for :attr:`q` (J,) [rad], the command of this tick after
         ``previous`` (J,): ``q``, its arm joints led by the servos' lag
         (``q + lag (q - previous) / dt``: a position servo trailing a ramp by ``lag`` then follows
-        ``q`` itself), made safe against the last command sent (joint and speed limits). Without
-        a lag, ``q`` itself.
+        ``q`` itself) and, on a robot whose servos' stiffness is known, offset by the torque their
+        motion needs over it (:meth:`_torque_offset`; ``upcoming`` {arm chain: (n,) [rad]}: the
+        arm's next command where it is known, the look-ahead plan's), made safe against the last
+        command sent (joint and speed limits). Without a lag or a stiffness, ``q`` itself.
+
+        The torque feed-forward, measured on the MuJoCo NAO (diagnostic runs, dq, the same plan,
+        the arm's error at the measured joints against the plan's posture, max / RMS, mm):
+        lr_punches' left arm 59 / 21.8 -> 51 / 15.6, its right 52 / 23.1 -> 33 / 13.1; on the
+        ticks where the plan is slow, 30 / 8.9 -> 24 / 6.8 (gravity's sag). With the plan's
+        torque limits counting gravity, the other joints' pull and the friction, 25 / 11.3 and
+        31 / 8.7.
 
         Measured on the MuJoCo NAO (its servos trail by 23 ms; ``bench/real_motion.py``, arm error
         against the independent reference, dq, max / RMS, mm): mixamo_arm_swings 109 / 42 ->
@@ -494,13 +525,31 @@ class Controller:
         along the target's path, as for a slow link) did less (111 / 31, 191 / 50, 76 / 11): the
         goal's velocity comes from 30 Hz frames, the command's from the tick's own steps. The
         ``wb`` solver's commands are not led: led, its MuJoCo NAO fell on cmu_131_03."""
-        if self.arm_servo_lag_s == 0.0:  # fixed for the run: no lead, never a led command to follow
-            return self.q.copy()
+        if self.arm_servo_lag_s == 0.0 and self.arm_servo_stiffness == 0.0:  # fixed for the run
+            return self.q.copy()  # no lead, never a led command to follow
         led = self.q.copy()
         arms = self._arm_joints
         led[arms] += self.arm_servo_lag_s / self.config.dt * (self.q[arms] - previous[arms])
+        if self.arm_servo_stiffness > 0.0:
+            for chain in ARM_CHAINS:
+                after = None if upcoming is None else upcoming.get(chain)
+                led[self.slices[chain]] += self._torque_offset(chain, previous, after)
         self._sent = self.safety.clip(led, self._sent, count=False)
         return self._sent.copy()
+
+    def _torque_offset(self, chain: str, previous: FloatArray, upcoming: FloatArray | None) -> FloatArray:
+        """(n,) [rad] the arm's command offset that makes its servos give the torque its motion
+        needs: :func:`naoteleop.kinematics.chain_torques` through ``previous`` (J,), :attr:`q` and
+        ``upcoming`` (n,) (the next command expected; None: the same step again, no acceleration)
+        [rad], within the joints' torque limits, over :attr:`arm_servo_stiffness`, at most
+        :data:`MAX_TORQUE_OFFSET_RAD`."""
+        idx = self.slices[chain]
+        now = self.q[idx]
+        after = 2.0 * now - previous[idx] if upcoming is None else upcoming
+        tau = kinematics.chain_torques(chain, [previous[idx], now, after], self.config.dt)[0]
+        tau = np.clip(tau, -self._arm_effort[chain], self._arm_effort[chain])
+        offset = np.clip(tau / self.arm_servo_stiffness, -MAX_TORQUE_OFFSET_RAD, MAX_TORQUE_OFFSET_RAD)
+        return np.asarray(np.where(np.isfinite(offset), offset, 0.0))
 
     def safe_command(self, desired: FloatArray) -> FloatArray:
         """``desired`` made safe against the previous command: NaN -> previous value, rate- and
@@ -640,6 +689,13 @@ MAX_SERVO_LEAD_S = 0.1
 
 
 """At most this far ahead [s] the arms' commands are led for a robot's servo lag
+(:meth:`Controller.sendable`)."""
+
+
+MAX_TORQUE_OFFSET_RAD = 0.3
+
+
+"""At most this much [rad] an arm joint's command is offset for the torque its motion needs
 (:meth:`Controller.sendable`)."""
 
 

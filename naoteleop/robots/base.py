@@ -83,6 +83,14 @@ class Robot(Closeable, abc.ABC):
     """How long [s] the arm joints trail a command that moves at a constant speed (a position
     servo's velocity gain over its stiffness): the controller commands the arms that much ahead
     (0: not known, no lead)."""
+    arm_joint_damping: float = 0.0
+    """The arm joints' friction per speed [N m s/rad] that their motors' torque overcomes beside
+    the motion's own needs (the look-ahead plan keeps the sum within the torque limits; 0: not
+    known)."""
+    arm_servo_stiffness: float = 0.0
+    """The arm servos' stiffness [N m/rad] (a position servo's proportional gain): the controller
+    adds to each arm command the torque the motion needs (gravity and inertia,
+    :func:`naoteleop.kinematics.chain_torques`) over it (0: not known, no torque feed-forward)."""
     has_ground_truth: ClassVar[bool] = False
     """A simulator's world state is readable: ``RobotState.extra`` holds ``left_sole_height_m``,
     ``right_sole_height_m`` and ``tilt_deg``, and the ``ground_truth_*`` methods answer."""

@@ -125,6 +125,8 @@ class MujocoRobot(Robot):
         # a position servo tracks a ramp (arm_kv + damping) / arm_kp behind (the torque balance
         # kp e = (kv + b) v at a constant speed v)
         self.arm_servo_lag_s = (arm_kv + JOINT_DAMPING) / arm_kp if arm_kp > 0.0 else 0.0
+        self.arm_servo_stiffness = float(arm_kp)  # [N m/rad] what the torque feed-forward divides by
+        self.arm_joint_damping = JOINT_DAMPING  # [N m s/rad] the hinges' passive damping
         m = self.model
         self.joint_names: tuple[str, ...] = nao.BODY_JOINTS
         self._qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in self.joint_names])

@@ -352,6 +352,7 @@ class LiveDriver:
             self.state.angles,
             has_imu=self.robot.has_imu,
             arm_servo_lag_s=self.robot.arm_servo_lag_s,
+            arm_servo_stiffness=self.robot.arm_servo_stiffness,
         )
         return self.state
 
