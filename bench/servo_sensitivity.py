@@ -34,10 +34,17 @@ VARIANTS: dict[str, dict[str, float]] = {
     "legs kv x0.3": {"leg_kv": 0.3},
     "legs kv x2": {"leg_kv": 2.0},
     "arms kp x0.7": {"arm_kp": 0.7},
+    "arms kp x0.7, told x1": {"arm_kp": 0.7},
+    "arms kp x1.5, told x1": {"arm_kp": 1.5},
 }
 """Each variant's factors on the model's gains (``MujocoRobot`` keyword -> factor). The balance's
 ``double_tilt_p_gain`` was chosen against legs kp x1.5 and kv x0.5 on the tuning clips; kp x2 and
 kv x0.3 were added after, as a check beyond what it was chosen on."""
+
+TOLD_NOMINAL = frozenset({"arms kp x0.7, told x1", "arms kp x1.5, told x1"})
+"""Variants whose robot tells the controller the model's arm gains, not its own: the servo lead
+and the torque feed-forward (``Robot.arm_servo_lag_s``, ``arm_servo_stiffness``) then assume a
+stiffer (x0.7) or a softer (x1.5: each offset 1.5 times too large) servo than the one there."""
 
 
 def _plan_once() -> None:
@@ -73,7 +80,11 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
     rows = []
     for variant, factors in VARIANTS.items():
         gains = {k: v * factors.get(k, 1.0) for k, v in nominal.items()}
-        log = controller.run(motion, MujocoRobot(**gains), controller.ControllerConfig(solver=solver))
+        robot = MujocoRobot(**gains)
+        if variant in TOLD_NOMINAL:  # what MujocoRobot() tells of its arms (robots/mujoco_sim.py)
+            robot.arm_servo_stiffness = nominal["arm_kp"]
+            robot.arm_servo_lag_s = (nominal["arm_kv"] + mujoco_model.JOINT_DAMPING) / nominal["arm_kp"]
+        log = controller.run(motion, robot, controller.ControllerConfig(solver=solver))
         metrics = controller.run_metrics(log)
         arms = [metrics["chains"][c]["max_error_m"] for c in ("LArm", "RArm")]  # against own targets
         rows.append(
@@ -92,7 +103,8 @@ def table(rows: list[dict[str, Any]], solvers: list[str]) -> str:
     out = [
         f"Every corpus clip on the MuJoCo NAO (solvers {', '.join(f'`{s}`' for s in solvers)}) with "
         "the servo gains changed, one variant at a time; the controller is unchanged (it reads from "
-        "the robot the arms' servo lag that it leads them by).\n",
+        "the robot the arms' servo lag and stiffness that it leads and offsets them by; the \"told "
+        "x1\" variants' robot tells it the model's instead).\n",
         "| servos | runs | falls | runs that fell | worst arm error vs own targets [mm] |",
         "|---|---|---|---|---|",
     ]

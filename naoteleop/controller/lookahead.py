@@ -84,10 +84,14 @@ PLAN_WINDOW = 30
 """Ticks of each window of the plan's optimisation (:func:`optimise`): 0.3 s at 100 Hz."""
 PLAN_COMMIT = 10
 """Ticks of each window kept before the next window starts from the last of them."""
-PLAN_ITERATIONS = 6
-"""Gauss-Newton iterations (one QP each) per window. The torque limits are linear about each
-iterate; with 3 iterations a plan's torque still passed a limit by up to 23 % (the last step
-moved the motion away from where its rows were taken), with 6 by at most 2 %
+PLAN_ITERATIONS = 3
+"""Gauss-Newton iterations (one QP each) per window without torque limits (the kinematic NAO).
+With 6, its mixamo_arm_swings arm max rose from 36 to 109 mm (``bench/real_motion.py``): no
+test that a step lowers the cost, and an iteration went to a worse minimum."""
+PLAN_TORQUE_ITERATIONS = 6
+"""Gauss-Newton iterations per window with torque limits. Those are linear about each iterate;
+with 3 iterations a plan's torque still passed a limit by up to 23 % (the last step moved the
+motion away from where its rows were taken), with 6 by at most 2 %
 (``test_the_look_ahead_plan_splits_a_step_too_fast_for_the_arm_and_keeps_the_limits``)."""
 PLAN_TRUST_RAD = 0.3
 """Largest change [rad] of any joint of any tick in one iteration (the linearisation's trust)."""
@@ -149,7 +153,8 @@ def _window(
 ) -> FloatArray:
     """(K, n) postures [rad] of the ticks of ``goals`` (K, 3) [m, torso frame] after
     ``q_before`` (n,) [rad], reached by the step ``step_before`` (n,) [rad]: from ``guess``
-    (K, n), :data:`PLAN_ITERATIONS` Gauss-Newton steps of the cost of :func:`optimise`, each a
+    (K, n), :data:`PLAN_ITERATIONS` (:data:`PLAN_TORQUE_ITERATIONS` with torque limits)
+    Gauss-Newton steps of the cost of :func:`optimise`, each a
     QP (DAQP) within the joint limits, within ``max_step`` (n,) [rad] a tick, with
     ``torque_limited`` each joint's torque within :data:`PLAN_TORQUE_FRACTION` of its limit
     (ticks of ``dt`` [s]: its inertia times its acceleration, plus ``joint_damping`` [N m s/rad]
@@ -165,7 +170,7 @@ def _window(
     D, A2, H_motion = _window_matrices(K, n)
     Q = np.clip(np.asarray(guess, dtype=float), lower, upper)
     sense = np.zeros(m + (2 * m if torque_limited else m), dtype=np.int32)
-    for _ in range(PLAN_ITERATIONS):
+    for _ in range(PLAN_TORQUE_ITERATIONS if torque_limited else PLAN_ITERATIONS):
         H = H_motion.copy()
         steps = np.diff(np.vstack([q_before, Q]), axis=0).reshape(-1)  # (m,)
         changes = steps - np.r_[step_before, steps[:-n]]
