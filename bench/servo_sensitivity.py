@@ -83,7 +83,7 @@ def run_clip(clip: dict[str, Any], solver: str) -> list[dict[str, Any]]:
         robot = MujocoRobot(**gains)
         if variant in TOLD_NOMINAL:  # what MujocoRobot() tells of its arms (robots/mujoco_sim.py)
             robot.arm_servo_stiffness = nominal["arm_kp"]
-            robot.arm_servo_lag_s = (nominal["arm_kv"] + mujoco_model.JOINT_DAMPING) / nominal["arm_kp"]
+            robot.arm_servo_lag_s = mujoco_model.servo_lag_s(nominal["arm_kp"], nominal["arm_kv"])
         log = controller.run(motion, robot, controller.ControllerConfig(solver=solver))
         metrics = controller.run_metrics(log)
         arms = [metrics["chains"][c]["max_error_m"] for c in ("LArm", "RArm")]  # against own targets

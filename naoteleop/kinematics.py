@@ -140,12 +140,13 @@ def geometric_jacobian(chain_name: str, q: ArrayLike) -> FloatArray:
 
 
 def cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    """(n, 3) row-wise cross products of (n, 3) arrays: ``np.cross``'s result without its
-    axis handling, which costs about 15 us a call, half of an arm Jacobian."""
-    out = np.empty((len(a), 3))
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    """(..., 3) cross products over the last axis of broadcastable arrays (``(n, 3)`` rows for
+    the Jacobians): ``np.cross``'s result without its axis handling, which costs about 15 us a
+    call, half of an arm Jacobian."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
 
 
@@ -541,7 +542,12 @@ def _levers(
     [m] of :func:`_link_positions`."""
     axes, origins = frames[:n, :3, 2], frames[:n, :3, 3]  # (n, 3)
     levers = np.cross(axes[:, None, :], positions[None, :, :] - origins[:, None, :])
-    return levers, (index[None, :] >= np.arange(n)[:, None]).astype(float)
+    return levers, _moved_by(index, n)
+
+
+def _moved_by(index: FloatArray, n: int) -> FloatArray:
+    """(n, k) 1 where joint j moves link i (its joint ``index`` (k,) is j or later), else 0."""
+    return (index[None, :] >= np.arange(n)[:, None]).astype(float)
 
 
 @cache
@@ -623,29 +629,21 @@ def chain_torques(
     R = R_links[1:-1]
     I_torso = R @ inertias @ np.swapaxes(R, -1, -2)  # (N - 2, k, 3, 3) about each CoM
     Iw = np.einsum("tkij,tkj->tki", I_torso, w)
-    moment = np.einsum("tkij,tkj->tki", I_torso, alpha) + _cross(w, Iw)  # (N - 2, k, 3)
+    moment = np.einsum("tkij,tkj->tki", I_torso, alpha) + cross_rows(w, Iw)  # (N - 2, k, 3)
     force = masses[None, :, None] * (acc - g)  # (N - 2, k, 3)
     joints = np.asarray(joint_frames_k[1:-1])  # (N - 2, n, 4, 4)
     axes, origins = joints[:, :, :3, 2], joints[:, :, :3, 3]  # (N - 2, n, 3)
     arm = positions[1:-1][:, None, :, :] - origins[:, :, None, :]  # (N - 2, n, k, 3)
-    about = _cross(arm, force[:, None, :, :]) + moment[:, None, :, :]  # (N - 2, n, k, 3)
-    moved = (index[None, :] >= np.arange(n)[:, None]).astype(float)  # (n, k)
-    tau = np.einsum("tni,tnki,nk->tn", axes, about, moved)
+    about = cross_rows(arm, force[:, None, :, :]) + moment[:, None, :, :]  # (N - 2, n, k, 3)
+    tau = np.einsum("tni,tnki,nk->tn", axes, about, _moved_by(index, n))
     qdd = (series[2:] - 2.0 * series[1:-1] + series[:-2]) / dt**2
     return np.asarray(tau + rotor * qdd)
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """(..., 3) cross products over the last axis of broadcastable arrays (``np.cross`` without
-    its axis handling, which cost most of a :func:`chain_torques` call)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def _rotation_vectors(R: FloatArray) -> FloatArray:
     """(..., 3) the rotation vectors (axis times angle [rad], angles below pi) of rotation
-    matrices ``R`` (..., 3, 3)."""
+    matrices ``R`` (..., 3, 3). scipy's ``Rotation.from_matrix(...).as_rotvec()`` gives the same,
+    but took about a quarter of a :func:`chain_torques` call of 3 postures (profile)."""
     skew = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
     )

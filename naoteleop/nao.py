@@ -295,6 +295,11 @@ def velocity_limits(chain_name: str) -> FloatArray:
     return limits_of(joint_names(chain_name)).velocity
 
 
+def effort_limits(chain_name: str) -> FloatArray:
+    """(n,) maximum joint torques of a chain [N m] (the URDF's effort)."""
+    return np.array([joint(n).effort for n in joint_names(chain_name)], dtype=float)
+
+
 def joint(name: str) -> Joint:
     """The :class:`Joint` called ``name``; raises :class:`UnknownNameError` listing the choices."""
     try:

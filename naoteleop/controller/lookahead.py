@@ -159,9 +159,9 @@ def _window(
     ``torque_limited`` each joint's torque within :data:`PLAN_TORQUE_FRACTION` of its limit
     (ticks of ``dt`` [s]: its inertia times its acceleration, plus ``joint_damping`` [N m s/rad]
     times its speed (the joint's friction: a position servo's own damping is made up by the
-    command's lead, :meth:`Controller.sendable`), plus the rest of what the first guess's
-    motion needs, gravity and the other joints' pull, :func:`naoteleop.kinematics.chain_torques`),
-    and within :data:`PLAN_TRUST_RAD` of the last iterate. An iteration whose QP fails keeps the last."""
+    command's lead, :meth:`Controller.sendable`), plus the rest of what the motion needs, gravity
+    and the other joints' pull: :func:`_torque_rows`, linear about each iterate), and within
+    :data:`PLAN_TRUST_RAD` of the last iterate. An iteration whose QP fails keeps the last."""
     import daqp
 
     lower, upper = nao.limits(chain)
@@ -209,8 +209,7 @@ def _torque_rows(
     acceleration's plus the damping's; each within :data:`PLAN_TORQUE_FRACTION` of the URDF's
     effort; each row over the joint's own inertia times ``dt`` [s] squared (in radians)."""
     K, n = Q.shape
-    limit = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
-    effort = np.tile(limit, K)  # (K n,) [N m]
+    effort = np.tile(PLAN_TORQUE_FRACTION * nao.effort_limits(chain), K)  # (K n,) [N m]
     M = np.array([kinematics.joint_space_inertia(chain, q) for q in Q])  # (K, n, n) [kg m^2]
     series = np.vstack([q_before - step_before, q_before, Q])
     now = kinematics.chain_torques(chain, series, dt).reshape(-1)  # (K n,) [N m]
@@ -265,8 +264,7 @@ def optimise(
     lower, upper = nao.limits(chain)
     q_before = np.clip(np.asarray(q_start, dtype=float), lower, upper)
     if torque_limited and joint_damping > 0.0:  # no faster than the friction leaves torque for
-        effort = PLAN_TORQUE_FRACTION * np.array([nao.JOINTS[j].effort for j in nao.joint_names(chain)])
-        max_step = np.minimum(max_step, effort / joint_damping * dt)
+        max_step = np.minimum(max_step, PLAN_TORQUE_FRACTION * nao.effort_limits(chain) / joint_damping * dt)
     if not np.all(np.isfinite(goals)):
         return np.tile(q_before, (len(goals), 1))
     T, n = len(goals), len(q_before)

@@ -114,9 +114,7 @@ class Controller:
         leg_joints = {n for c in LEG_CHAINS for n in nao.joint_names(c)}
         self._upper_body = np.array([i for i, n in enumerate(JOINT_NAMES) if n not in leg_joints])
         self._arm_joints = np.concatenate([self.slices[c] for c in ARM_CHAINS])
-        self._arm_effort = {  # [N m] each arm joint's torque limit (URDF)
-            c: np.array([nao.JOINTS[n].effort for n in nao.joint_names(c)]) for c in ARM_CHAINS
-        }
+        self._arm_effort = {c: nao.effort_limits(c) for c in ARM_CHAINS}  # [N m] (URDF)
         self._arm_joint_names = [n for c in ARM_CHAINS for n in nao.joint_names(c)]
         self.stance: dict[str, FloatArray] | None = None  # the person's standing targets
         self.nominal_soles = {

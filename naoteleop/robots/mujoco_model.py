@@ -60,6 +60,15 @@ ARM_KV = 0.3
 LEG_ARMATURE = nao.LEG_ROTOR_INERTIA  # [kg m^2] reflected rotor inertia (gearbox), an estimate
 ARM_ARMATURE = nao.ARM_ROTOR_INERTIA
 JOINT_DAMPING = 0.05  # [N m s/rad]
+
+
+def servo_lag_s(kp: float, kv: float) -> float:
+    """[s] how far a hinge of this model with a position servo of stiffness ``kp`` [N m/rad] and
+    velocity gain ``kv`` [N m s/rad] trails a ramp: the torque balance kp e = (kv + damping) v at
+    a constant speed v (0 for a servo without stiffness)."""
+    return (kv + JOINT_DAMPING) / kp if kp > 0.0 else 0.0
+
+
 FRICTION = (1.0, 0.005, 0.0001)
 
 _FLOOR_CONTYPE, _FLOOR_CONAFFINITY = 1, 2

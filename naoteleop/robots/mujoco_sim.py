@@ -45,6 +45,7 @@ from naoteleop.robots.mujoco_model import (
     build_spec,
     effector_offsets,
     mujoco,
+    servo_lag_s,
     sole_box,
 )
 
@@ -122,9 +123,7 @@ class MujocoRobot(Robot):
             timestep=timestep, leg_kp=leg_kp, arm_kp=arm_kp, leg_kv=leg_kv, arm_kv=arm_kv
         )
         self.data = mujoco.MjData(self.model)
-        # a position servo tracks a ramp (arm_kv + damping) / arm_kp behind (the torque balance
-        # kp e = (kv + b) v at a constant speed v)
-        self.arm_servo_lag_s = (arm_kv + JOINT_DAMPING) / arm_kp if arm_kp > 0.0 else 0.0
+        self.arm_servo_lag_s = servo_lag_s(arm_kp, arm_kv)
         self.arm_servo_stiffness = float(arm_kp)  # [N m/rad] what the torque feed-forward divides by
         self.arm_joint_damping = JOINT_DAMPING  # [N m s/rad] the hinges' passive damping
         m = self.model
